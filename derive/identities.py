@@ -1,0 +1,209 @@
+"""The identities of the paper, each as two sides and a denominator-free difference.
+
+An ``Identity`` holds lists of expressions: ``lhs`` and ``rhs`` as the paper defines them
+(evaluated numerically) and ``cleared``, the difference after multiplying out denominators,
+which must expand to zero for a symbolic proof (None where only a numeric check applies).
+``holds`` is False for the paper's printed forms that the math refutes (the errata).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import symengine as se
+
+from .model import Model, jacobian_nu, time_derivative
+from .symbols import expand_matrix
+
+
+@dataclass
+class Identity:
+    key: str
+    identity: str
+    equation: str
+    lhs: list
+    rhs: list
+    cleared: list | None
+    holds: bool = True
+    erratum: int | None = None
+
+
+def clear_affine(expr, p_syms: list, numerators: list, den) -> se.Basic:
+    """den · expr with p_k = numerators_k / den, for expr affine in the p_k (no division)."""
+    grads = [se.diff(expr, p) for p in p_syms]
+    for p, g in zip(p_syms, grads):
+        if se.diff(g, p) != 0:
+            raise ValueError(f"{expr} is not affine in {p}")
+    base = expr.subs({p: 0 for p in p_syms})
+    return se.expand(den * base + sum((nk * g for nk, g in zip(numerators, grads)), se.Integer(0)))
+
+
+def _flat(ms) -> list:
+    return [v for m in ms for v in (m if isinstance(m, se.DenseMatrix) else [m])]
+
+
+def _theta_sym(m: Model) -> se.DenseMatrix:
+    return se.DenseMatrix(m.p, 1, list(m.theta_hat))
+
+
+def identities(m: Model) -> list[Identity]:
+    """All identities for one configuration."""
+    s, x, par, n = m.s, m.x, m.param, m.n_points
+    cfg = m.config
+    theta = par.theta()
+    th = _theta_sym(m)
+    out: list[Identity] = []
+
+    corrected = [expand_matrix(cfg.corrected_rate(x.R_c, s.R_r, s.x_r, pt, x.p_c, s.nu))
+                 for pt in x.points]
+    out.append(Identity("rate", "dm̄_i/dt = corrected closed form", "(10)",
+                        _flat(m.mbar_dot), _flat(corrected),
+                        _flat([a - b for a, b in zip(m.mbar_dot, corrected)])))
+    if cfg.printed_rate is not None:
+        printed = [cfg.printed_rate(x.R_c, s.R_r, s.x_r, pt, x.p_c, s.nu) for pt in x.points]
+        out.append(Identity("rate_printed", "dm̄_i/dt = (10) as printed, base-frame J_r", "(10)",
+                            _flat(m.mbar_dot), _flat(printed), None, holds=False, erratum=1))
+        nu_e = se.DenseMatrix(6, 1, list(s.R_r.T * s.v) + list(s.R_r.T * s.omega))
+        sub_e = dict(zip(list(s.nu), list(nu_e)))
+        printed_e = [p.subs(sub_e) for p in printed]
+        out.append(Identity("rate_printed_ee", "dm̄_i/dt = (10) as printed, EE-frame J_e", "(10)",
+                            _flat(m.mbar_dot), _flat(printed_e), None, holds=False, erratum=1))
+        mixed = _printed_transposed(m)
+        out.append(Identity("rate_printed_mixed",
+                            "(10) with R_r transposed and mixed Jacobian [v; R_rᵀω]", "(10)",
+                            _flat(m.mbar_dot), _flat(mixed),
+                            _flat([a - b for a, b in zip(m.mbar_dot, mixed)])))
+        z_printed = [pr[2] for pr in printed]
+        out.append(Identity("zdot_printed", "dz_i/dt = (14) as printed", "(14)",
+                            list(m.z_dot), z_printed, None, holds=False, erratum=1))
+
+    # (18): Z ė = B1 J_r u, ė by differentiating p_i = Ā m̄_i / z_i
+    zedot, cleared18, B1nu = [], [], expand_matrix(m.B1 * s.nu)
+    ndots = [[_dt(m, m.numerators[i][a]) for a in range(2)] for i in range(n)]
+    for i in range(n):
+        zi, zdi = m.z[i], m.z_dot[i]
+        for a in range(2):
+            ni = m.numerators[i][a]
+            zedot.append(zi * (ndots[i][a] * zi - ni * zdi) / zi ** 2)
+            cleared18.append(se.expand(ndots[i][a] * zi - ni * zdi)
+                             - clear_affine(B1nu[2 * i + a], _pix(s, i), list(m.numerators[i]), zi))
+    out.append(Identity("B1", "Z ė = B1 J_r u", "(18), (52)", zedot, list(B1nu), cleared18))
+
+    # (52) as printed: Ā_e1 in every block
+    blocks = [m.A_e(0) * jacobian_nu(m.mbar_dot[i], s) for i in range(n)]
+    B1_printed = se.DenseMatrix([[b[r, c] for c in range(6)] for b in blocks for r in range(2)])
+    out.append(Identity("B1_printed", "Z ė = B1 J_r u with Ā_e1 in every block, as printed", "(52)",
+                        zedot, list(B1_printed * s.nu), None, holds=False, erratum=3))
+
+    # (53)-(55): Ż e = E1 C1 J_r u
+    zdot_e = [m.z_dot[r // 2] * m.e[r] for r in range(2 * n)]
+    E1C1nu = list(expand_matrix(m.E1 * m.C1 * s.nu))
+    out.append(Identity("E1C1", "Ż e = E1 C1 J_r u", "(53)-(56)", zdot_e, E1C1nu,
+                        [se.expand(a - b) for a, b in zip(zdot_e, E1C1nu)]))
+
+    # (20), (57): Z ė + ½ Ż e = Π u with Π = (B1 + ½ E1 C1) J_r
+    lhs20 = [zedot[r] + zdot_e[r] / 2 for r in range(2 * n)]
+    cleared20 = []
+    for r in range(2 * n):
+        i, a = divmod(r, 2)
+        zi = m.z[i]
+        nums = list(m.numerators[i])
+        cleared20.append(se.expand(ndots[i][a] * zi - m.numerators[i][a] * m.z_dot[i])
+                         + clear_affine(zdot_e[r] / 2 - m.Pi_u[r], _pix(s, i), nums, zi))
+    out.append(Identity("Pi", "Z ė + ½ Ż e = Π u, Π = (B1 + ½E1C1) J_r", "(20), (57)",
+                        lhs20, list(m.Pi_u), cleared20))
+
+    # (21): Π u = W3 Θ
+    W3theta = list(expand_matrix(m.W3 * theta))
+    out.append(Identity("W3", "Π u = W3 Θ", "(21)", list(m.Pi_u), W3theta,
+                        [se.expand(a - b) for a, b in zip(m.Pi_u, W3theta)]))
+    Pi_of = m.Pi_nu_of(theta)
+    out.append(Identity("Pi_from_theta", "Π(Θ) built from W3 column by column equals Π", "(22), (57)",
+                        list(m.Pi_nu), list(Pi_of),
+                        [se.expand(a - b) for a, b in zip(m.Pi_nu, Pi_of)]))
+
+    # (33) and (35)
+    z_param = [se.expand((par.W2(i) * par.select(theta, par.theta2[i]))[0]) for i in range(n)]
+    out.append(Identity("z", "z_i = W2 Θ2i", "(33)", list(m.z), z_param,
+                        [se.expand(a - b) for a, b in zip(m.z, z_param)]))
+    lhs35, rhs35, cleared35 = [], [], []
+    for i in range(n):
+        W1t = par.W1(i) * par.select(theta, par.theta1[i])
+        for a in range(2):
+            pi = m.numerators[i][a] / m.z[i]
+            lhs35.append(pi * z_param[i])
+            rhs35.append(W1t[a])
+            cleared35.append(se.expand(m.numerators[i][a] * z_param[i] - m.z[i] * W1t[a]))
+    out.append(Identity("p", "p_i W2 Θ2i = W1 Θ1i", "(35)", lhs35, rhs35, cleared35))
+
+    kron_l, kron_r = [], []
+    for i in range(n):
+        W1, W2 = par.W1(i), par.W2(i)
+        r2 = W2.cols
+        if W1.cols != 2 * r2:
+            kron_l.append(se.Integer(1))
+            kron_r.append(se.Integer(0))
+            continue
+        kron_l += [W1[a, c] for a in range(2) for c in range(2 * r2)]
+        kron_r += [W2[0, c % r2] if c // r2 == a else se.Integer(0) for a in range(2) for c in range(2 * r2)]
+    kron = [se.expand(a - b) for a, b in zip(kron_l, kron_r)]
+    out.append(Identity("kron", "W1 = I₂ ⊗ W2 for every point", "(32)", kron_l, kron_r, kron))
+
+    # (43) with the corrected (38)
+    nh, zh = m.predicted(th)
+    tt = se.DenseMatrix(m.p, 1, [theta[j] - th[j] for j in range(m.p)])
+    Wt = expand_matrix(m.Wbar * tt)
+    lhs43, rhs43, cleared43, rhs38p = [], [], [], []
+    th38 = se.DenseMatrix(m.p, 1, [th[j] if j in set(par.theta1[0]) - set(par.theta2[0]) else tt[j]
+                                   for j in range(m.p)])
+    W38 = expand_matrix(m.Wbar * th38)
+    for r in range(2 * n):
+        i = r // 2
+        lhs43.append(m.numerators[i][r % 2] / m.z[i] - m.s.p_hat[r])
+        rhs43.append(Wt[r] / z_param[i])
+        rhs38p.append(W38[r] / z_param[i])
+        # multiply by z_i ẑ_i and put p̂ = n̂/ẑ
+        cleared43.append(se.expand(zh[i] * m.numerators[i][r % 2] - m.z[i] * nh[i][r % 2])
+                         - clear_affine(Wt[r], [s.p_hat[r]], [nh[i][r % 2]], zh[i]))
+    out.append(Identity("ptilde", "p̃ = F1 W̄ Θ̃ with the corrected (38) [Θ̃1ᵀ Θ̃2ᵀ]ᵀ", "(38), (43), (58)",
+                        lhs43, rhs43, cleared43))
+    out.append(Identity("ptilde_printed", "p̃ = F1 W̄ [Θ̂1ᵀ Θ̃2ᵀ]ᵀ, (38) as printed", "(38)",
+                        lhs43, rhs38p, None, holds=False, erratum=2))
+
+    # W̄(p̂) Θ̂ ≡ 0 and the sign branch (errata 8, 9)
+    Wth = expand_matrix(m.Wbar * th)
+    cleared_w = [clear_affine(Wth[r], [s.p_hat[r]], [nh[r // 2][r % 2]], zh[r // 2])
+                 for r in range(2 * n)]
+    nth = expand_matrix(par.N * th)
+    pz = [s.p_hat[r] * zh[r // 2] for r in range(2 * n)]
+    out.append(Identity("Wbar_null", "W̄(p̂) Θ̂ = 0, i.e. W1Θ̂1i = p̂_i W2Θ̂2i: no signal along Θ̂",
+                        "(36), (43)", list(nth), pz, cleared_w, erratum=8))
+    neg = se.DenseMatrix(m.p, 1, [-t for t in th])
+    nh_n, zh_n = m.predicted(neg)
+    Pi_n = m.Pi_nu_of(neg)
+    Pi_p = m.Pi_nu_of(th)
+    sign = ([se.expand(nh_n[i][a] * zh[i] - nh[i][a] * zh_n[i]) for i in range(n) for a in range(2)]
+            + [se.expand(zh_n[i] + zh[i]) for i in range(n)]
+            + [se.expand(a + b) for a, b in zip(Pi_n, Pi_p)])
+    lhs_sign = ([nh_n[i][a] / zh_n[i] for i in range(n) for a in range(2)] + [-z for z in zh_n]
+                + [-v for v in Pi_n])
+    rhs_sign = [nh[i][a] / zh[i] for i in range(n) for a in range(2)] + list(zh) + list(Pi_p)
+    out.append(Identity("sign", "Θ → −Θ: same p̂, every ẑ negated, Π̂ reversed", "(36), (22)",
+                        lhs_sign, rhs_sign, sign, erratum=9))
+    return out
+
+
+def _pix(s, i: int) -> list:
+    return [s.p[2 * i], s.p[2 * i + 1]]
+
+
+def _dt(m: Model, expr):
+    return time_derivative(expr, m.s)
+
+
+def _printed_transposed(m: Model) -> list[se.DenseMatrix]:
+    """(10) with R_r → R_rᵀ and the mixed Jacobian: R_c [−R_rᵀ, S(R_rᵀ(x − x_r))] [v; R_rᵀω]."""
+    s, x = m.s, m.x
+    mixed = se.DenseMatrix(6, 1, list(s.v) + list(s.R_r.T * s.omega))
+    return [expand_matrix(m.config.printed_rate(x.R_c, s.R_r.T, s.x_r, pt, x.p_c, mixed))
+            for pt in x.points]
+

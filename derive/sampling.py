@@ -1,0 +1,95 @@
+"""Random states for numeric checks: physical unknowns, measured signals, and an estimate.
+
+The measured pixels are the true projection of the sampled geometry and p̂ follows from the
+sampled Θ̂ by eq. (36), so every identity that needs consistency gets it.
+"""
+from __future__ import annotations
+
+import numpy as np
+import symengine as se
+
+from .model import Model
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def random_A_bar(rng: np.random.Generator) -> np.ndarray:
+    fku, fkv = rng.uniform(500, 1200, 2)
+    phi = rng.uniform(np.radians(80), np.radians(100))
+    u0, v0 = rng.uniform(200, 400, 2)
+    return np.array([[fku, fku / np.tan(phi), u0], [0.0, fkv / np.sin(phi), v0]])
+
+
+class Evaluator:
+    """Evaluates lists of expressions at numeric states (SymEngine Lambdify, cached)."""
+
+    def __init__(self, model: Model):
+        m = model
+        syms = (list(m.x.all()) + list(m.s.R_r) + list(m.s.x_r) + list(m.s.nu) + list(m.s.p)
+                + list(m.s.p_d) + list(m.s.p_hat) + list(m.theta_hat))
+        self.model = m
+        self.symbols = syms
+        self._cache: dict[int, tuple[object, se.Lambdify]] = {}
+
+    def __call__(self, exprs, state: dict[str, np.ndarray]) -> np.ndarray:
+        key = id(exprs)
+        if key not in self._cache:
+            flat = list(exprs) if not isinstance(exprs, se.DenseMatrix) else list(exprs)
+            self._cache[key] = (exprs, se.Lambdify(self.symbols, flat, real=True))
+        f = self._cache[key][1]
+        return np.asarray(f(state["vector"]), dtype=float).ravel()
+
+
+def sample_state(model: Model, ev: Evaluator, rng: np.random.Generator,
+                 physical: dict[str, np.ndarray] | None = None,
+                 R_r: np.ndarray | None = None, x_r: np.ndarray | None = None,
+                 nu: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """A random consistent state; fixed pieces may be given (used by the FD check)."""
+    m = model
+    n = m.n_points
+    for _ in range(1000):
+        phys = physical or {
+            "A_bar": random_A_bar(rng), "R_c": random_rotation(rng),
+            "p_c": rng.uniform(-0.3, 0.3, 3), "x_p": rng.uniform(-1, 1, (3, n)),
+        }
+        Rr = random_rotation(rng) if R_r is None else R_r
+        xr = rng.uniform(-1, 1, 3) if x_r is None else x_r
+        vals = {"phys": phys, "R_r": Rr, "x_r": xr,
+                "nu": rng.normal(size=6) if nu is None else nu,
+                "p_d": rng.uniform(0, 640, 2 * n)}
+        vec = np.zeros(len(ev.symbols))
+        values = (list(phys["A_bar"].ravel()) + list(phys["R_c"].ravel()) + list(phys["p_c"])
+                  + list(phys["x_p"].T.ravel()) + list(Rr.ravel()) + list(xr) + list(vals["nu"]))
+        vec[: len(values)] = values
+        state = {"vector": vec}
+        z = ev(se.DenseMatrix(n, 1, m.z), state)
+        if np.min(np.abs(z)) < 0.1 and physical is None:
+            continue
+        num = ev(se.DenseMatrix(2 * n, 1, [v for blk in m.numerators for v in blk]), state)
+        p = num / np.repeat(z, 2)
+        theta = ev(m.param.theta(), state)
+        theta_hat = theta * (1 + 0.2 * rng.normal(size=theta.size))
+        off = len(values)
+        vec[off: off + 2 * n] = p
+        vec[off + 2 * n: off + 4 * n] = vals["p_d"]
+        nh = ev(m.param.N * se.DenseMatrix(m.p, 1, list(m.theta_hat)), _with(vec, off + 6 * n, theta_hat))
+        zh = ev(m.param.Zd * se.DenseMatrix(m.p, 1, list(m.theta_hat)), _with(vec, off + 6 * n, theta_hat))
+        if np.min(np.abs(zh)) < 0.1 and physical is None:
+            continue
+        vec[off + 4 * n: off + 6 * n] = nh / np.repeat(zh, 2)
+        vec[off + 6 * n:] = theta_hat
+        state.update(z=z, p=p, theta=theta, theta_hat=theta_hat, z_hat=zh, **vals)
+        return state
+    raise RuntimeError("could not sample a state with depths away from zero")
+
+
+def _with(vec: np.ndarray, off: int, tail: np.ndarray) -> dict[str, np.ndarray]:
+    v = vec.copy()
+    v[off:] = tail
+    return {"vector": v}

@@ -1,0 +1,213 @@
+"""`vsgen verify`: every identity proved symbolically, checked at random states, and Πu
+checked against finite differences of the true geometry on a PUMA 560 (NOTES §1).
+
+An erratum is a check whose expected outcome is failure: it passes when the paper's printed
+form is refuted by a large residual.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+import symengine as se
+
+from .geometry import CONFIGURATIONS
+from .identities import Identity, identities
+from .model import Model
+from .robot import PUMA560, functions as robot_functions
+from .sampling import Evaluator, sample_state
+
+NUMERIC_TOL = 1e-10
+FD_TOL = 1e-8
+REFUTED = 1e-3          # a printed form is refuted when its residual exceeds this
+
+
+@dataclass
+class CheckResult:
+    identity: str
+    equation: str
+    configuration: str
+    method: str
+    residual: float
+    passed: bool
+    expected: str
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def relative_residual(lhs: np.ndarray, rhs: np.ndarray) -> float:
+    scale = max(np.max(np.abs(lhs)), np.max(np.abs(rhs)), 1e-300)
+    return float(np.max(np.abs(lhs - rhs)) / scale)
+
+
+def prove(ident: Identity, engine: str = "symengine") -> bool:
+    """Symbolic proof: the cleared difference expands to zero."""
+    if engine == "sympy":
+        import sympy
+        return all(sympy.expand(sympy.sympify(e._sympy_() if hasattr(e, "_sympy_") else e)) == 0
+                   for e in ident.cleared)
+    return all(se.expand(e) == 0 for e in ident.cleared)
+
+
+def _expected(ident: Identity) -> str:
+    if ident.holds:
+        return "holds"
+    return f"fails (erratum {ident.erratum})"
+
+
+def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "symengine") -> list[CheckResult]:
+    """Symbolic and numeric checks of every identity of one configuration."""
+    ev = Evaluator(m)
+    rng = np.random.default_rng(seed)
+    states = [sample_state(m, ev, rng) for _ in range(n_states)]
+    out = []
+    for ident in identities(m):
+        exp = _expected(ident)
+        if ident.cleared is not None and ident.holds:
+            ok = prove(ident, engine)
+            out.append(CheckResult(ident.identity, ident.equation, m.config.name,
+                                   f"symbolic proof ({engine})", 0.0 if ok else float("nan"), ok, exp))
+        lhs = se.DenseMatrix(len(ident.lhs), 1, ident.lhs)
+        rhs = se.DenseMatrix(len(ident.rhs), 1, [se.sympify(v) for v in ident.rhs])
+        worst = max(relative_residual(ev(lhs, st), ev(rhs, st)) if any(v != 0 for v in ident.lhs)
+                    else float(np.max(np.abs(ev(lhs, st)))) for st in states)
+        ok = worst <= NUMERIC_TOL if ident.holds else worst > REFUTED
+        out.append(CheckResult(ident.identity, ident.equation, m.config.name,
+                               f"numeric, {n_states} random states", worst, ok, exp))
+    out += structural_checks(m, ev, states, rng)
+    return out
+
+
+def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]:
+    """Counts and the Lyapunov derivative: errata 6, 7 and 8."""
+    cfg, par, n = m.config.name, m.param, m.n_points
+    out = []
+    zero_cols = [par.entries[j].name for j in range(m.p)
+                 if all(m.W3[r, j] == 0 for r in range(2 * n))]
+    ok = len(zero_cols) == 3 and all("pc1" in z for z in zero_cols)
+    out.append(CheckResult(f"W3 uses {m.p - len(zero_cols)} of p = {m.p} entries; zero columns: "
+                           + ", ".join(zero_cols), "(21), Remark 5", cfg, "structural (symbolic)",
+                           float(len(zero_cols)), ok, "fails (erratum 6)"))
+
+    # Lyapunov derivative along (27), (44) without projection, (48): erratum 7
+    Wbar, W3 = se.DenseMatrix(m.Wbar), se.DenseMatrix(m.W3)
+    Pi_hat = m.Pi_nu_of(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
+    worst, k = 0.0, 0.3
+    for st in states[:20]:
+        Wb = ev(Wbar, st).reshape(2 * n, m.p)
+        W3v = ev(W3, st).reshape(2 * n, m.p)
+        Ph = ev(Pi_hat, st).reshape(2 * n, 6)
+        e = st["p"] - st["p_d"]
+        tt = st["theta"] - st["theta_hat"]
+        u = -k * Ph.T @ e                       # ν = J_r u; J_r = I here without loss
+        W3u = ev(W3, {"vector": _set_nu(st["vector"], ev, m, u)}).reshape(2 * n, m.p)
+        p_tilde = st["p"] - ev(se.DenseMatrix(2 * n, 1, list(m.s.p_hat)), st)
+        alpha = 1.5 * np.max(np.abs(st["z"]))
+        Pi_u = W3u @ st["theta"]
+        Vdot = e @ Pi_u - tt @ (alpha * Wb.T @ p_tilde + W3u.T @ e) + np.sum((Wb @ tt) ** 2)
+        zz = np.repeat(st["z"], 2)
+        closed = -k * np.sum((Ph.T @ e) ** 2) - np.sum((alpha / zz - 1) * (Wb @ tt) ** 2)
+        worst = max(worst, abs(Vdot - closed) / max(abs(Vdot), abs(closed)))
+        del W3v
+    out.append(CheckResult("dV/dt = −k|Π̂ᵀe|² − Σ(α/z_i − 1)(W̄Θ̃)²: α ≥ max z_i suffices",
+                           "(27), (44)-(49), Thm 1", cfg, "numeric, 20 random states", worst,
+                           worst <= NUMERIC_TOL, "holds (erratum 7)"))
+
+    # identifiability: ∫W̄ᵀW̄ at Θ̂ = Θ under rich motion has rank p − 1, null vector along Θ
+    st0 = states[0]
+    G = np.zeros((m.p, m.p))
+    for _ in range(60):
+        st = sample_state(m, ev, rng, physical=_physical(st0, m))
+        vec = st["vector"].copy()
+        off = len(vec) - m.p
+        vec[off:] = st["theta"]
+        vec[off - 2 * n: off] = st["p"]
+        Wb = ev(Wbar, {"vector": vec}).reshape(2 * n, m.p)
+        G += Wb.T @ Wb
+    w, V = np.linalg.eigh(G / np.max(np.abs(G)))
+    rank = int(np.sum(w > 1e-12 * w[-1]))
+    th = st0["theta"] / np.linalg.norm(st0["theta"])
+    align = abs(V[:, 0] @ th)
+    out.append(CheckResult(f"rank ∫W̄ᵀW̄ = {rank} of {m.p} under rich motion, null vector ∥ Θ "
+                           f"(|cos| = {align:.12f})", "(51)", cfg, "numeric, 60 random poses",
+                           1 - align, rank == m.p - 1 and 1 - align < 1e-8, "fails (erratum 8)"))
+    Pi_rank = int(np.linalg.matrix_rank(ev(Pi_hat, st0).reshape(2 * n, 6)))
+    out.append(CheckResult(f"Π̂Π̂ᵀ is {2 * n}×{2 * n} of rank {Pi_rank} ≤ 6", "(50)", cfg,
+                           "numeric", float(Pi_rank), Pi_rank <= 6 < 2 * n, "fails (erratum 8)"))
+    return out
+
+
+def _physical(st: dict, m: Model) -> dict:
+    return st["phys"]
+
+
+def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndarray:
+    v = vec.copy()
+    i = ev.symbols.index(m.s.nu[0])
+    v[i: i + 6] = nu
+    return v
+
+
+def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1) -> CheckResult:
+    """Πu = W3Θ against a 5-point finite difference of Zė + ½Że along q̇ = u on a PUMA 560."""
+    ev = Evaluator(m)
+    rng = np.random.default_rng(seed)
+    f = robot_functions()
+    dh = [PUMA560[k] for k in ("a", "d", "alpha", "offset")]
+    n = m.n_points
+    W3 = se.DenseMatrix(m.W3)
+    worst, done = 0.0, 0
+    while done < n_configs:
+        st = sample_state(m, ev, rng)
+        phys, p_d = st["phys"], st["p_d"]
+        q0, u = rng.uniform(-np.pi, np.pi, 6), rng.normal(size=6)
+
+        def pixels(t: float):
+            R, x = f["fkine"](q0 + t * u, *dh)
+            s = sample_state(m, ev, rng, physical=phys, R_r=np.array(R), x_r=np.array(x).ravel(),
+                             nu=np.zeros(6))
+            return s["p"], s["z"]
+
+        p0, z0 = pixels(0.0)
+        if np.min(z0) < 0.3:        # points in front of the camera, away from the centre
+            continue
+        done += 1
+        h = 2e-4
+        P = [pixels(k * h) for k in (-2, -1, 1, 2)]
+        d = lambda i: (P[0][i] - 8 * P[1][i] + 8 * P[2][i] - P[3][i]) / (12 * h)
+        e0 = p0 - p_d
+        lhs = np.repeat(z0, 2) * d(0) + 0.5 * np.repeat(d(1), 2) * e0
+        R, x = f["fkine"](q0, *dh)
+        J = np.array(f["jacob0"](q0, *dh))
+        s0 = sample_state(m, ev, rng, physical=phys, R_r=np.array(R), x_r=np.array(x).ravel(), nu=J @ u)
+        vec = s0["vector"]
+        i_pd = ev.symbols.index(m.s.p_d[0])
+        vec[i_pd: i_pd + 2 * n] = p_d
+        rhs = ev(W3, s0).reshape(2 * n, m.p) @ s0["theta"]
+        worst = max(worst, relative_residual(lhs, rhs))
+    return CheckResult("Π u = W3 Θ against finite differences of Zė + ½Że along q̇ = u",
+                       "(20), (21)", m.config.name, f"finite difference, PUMA 560, {n_configs} configurations",
+                       worst, worst <= FD_TOL, "holds")
+
+
+def run(configurations=None, n_points: int = 4, n_states: int = 50, engine: str = "symengine"):
+    """All checks for the named configurations; returns (results, seconds)."""
+    t0 = time.perf_counter()
+    results: list[CheckResult] = []
+    for name in configurations or list(CONFIGURATIONS):
+        m = Model(CONFIGURATIONS[name], n_points)
+        results += check_model(m, n_states=n_states, engine=engine)
+        results.append(finite_difference_check(m))
+    return results, time.perf_counter() - t0
+
+
+def format_table(results: list[CheckResult]) -> str:
+    head = ("identity", "eq.", "configuration", "method", "residual", "expected", "result")
+    rows = [(r.identity, r.equation, r.configuration, r.method, f"{r.residual:.2e}", r.expected,
+             "PASS" if r.passed else "FAIL") for r in results]
+    widths = [min(max(len(str(x[i])) for x in [head] + rows), 72) for i in range(len(head))]
+    line = lambda cells: "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths))
+    return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])

@@ -1,0 +1,674 @@
+"""Scenario files: loading, validation, resolved form and dotted-name overrides (numpy only).
+
+A scenario is written in the INPUT form (TOML, the shipped ``scenarios/S1.toml`` is a full
+example) and resolved into a :class:`Scenario` with every matrix explicit. Units: metres,
+radians, pixels; keys ending in ``_deg`` are degrees. Point lists are rows ``[x, y, z]`` (one a
+point) in the files and ``(3, N)`` arrays in :class:`Scenario`.
+
+Tables and keys (``*`` = required; alternatives are separated by ``|``):
+
+* top level: ``name*``, ``description`` (default ``""``), ``configuration*``
+  (``"camera_in_hand"`` | ``"fixed_camera"``, see :mod:`vsgen.runtime.camera`).
+* ``[robot]`` (default ``name = "puma560"``): ``name`` of a built-in robot | a ``[robot.dh]``
+  table with 6-entry lists ``a, d, alpha`` and optional ``offset`` (default zeros); with a dh
+  table ``name`` is only a label (default ``"custom"``).
+* ``[camera]*`` (true camera): ``fku, fkv, u0, v0`` and ``phi_deg`` (default 90) | ``A_bar``
+  (2×3); ``width, height`` (positive ints); ``R_c`` (3×3) | ``R_c_axis`` + ``R_c_angle_deg``;
+  ``p_c`` (3).
+* ``[points]*``: ``x_p``, N >= 4 rows ``[x, y, z]``.
+* ``[estimate]`` (every missing key means "no error" in that quantity):
+  ``fku_scale, fkv_scale`` (default 1), ``u0_offset, v0_offset`` (default 0) | ``A_bar``;
+  ``R_c_axis`` + ``R_c_angle_deg`` (R̂_c = R_c·Rot(axis/|axis|, angle); default angle 0) | ``R_c``;
+  ``p_c_offset`` (default 0) | ``p_c``; ``x_p_offset`` (default 0), ``x_p_noise`` (default 0),
+  ``seed`` (default 0) | ``x_p``. With scales Â = diag(fku_scale, fkv_scale)·Ā[:, :2] next to
+  Ā[:, 2] + [u0_offset, v0_offset]; x̂_p = x_p + x_p_offset + noise, the noise drawn as
+  ``default_rng(seed).uniform(-x_p_noise, x_p_noise, size=(N, 3))`` (rows are points).
+* ``[start]*``: ``q0`` (6). ``[goal]*``: ``q_d`` (6) | ``p_d`` (2N) | both (they must agree to
+  1e-6 px); with ``q_d``, ``p_d`` is the true projection at ``q_d``.
+* ``[controller]``: ``law`` ("adaptive" | "ibvs_true" | "ibvs_wrong" | "transpose_frozen",
+  default "adaptive"), ``k`` (1e-4), ``alpha`` (> 0 or "auto", default "auto"), ``epsilon``
+  (0.05), ``gamma0`` ("group" or gamma > 0, default "group"), ``gamma0_target`` (0.1),
+  ``u_max`` (>= 0, 0 = no limit, default 0), ``ibvs_gain`` (1.0), ``sign_guard`` (true).
+* ``[integrator]``: ``method`` ("rk4" | "euler", default "rk4"), ``dt`` (1e-3), ``T`` (10.0).
+
+The RESOLVED form (:meth:`Scenario.to_dict`, ``.json`` files) stores the truth and the estimate as
+explicit ``A_bar, R_c, p_c, x_p``. :func:`with_overrides` edits the INPUT form by dotted names
+(``"controller.k"``, ``"estimate.R_c_angle_deg"``, ``"start.q0.3"``; a value of None deletes the
+key; setting one alternative drops the other) and re-validates everything. Errors always name
+fields by their INPUT-form dotted names (a resolved dict is first converted: ``truth.A_bar/R_c/p_c``
+-> ``camera.*``, ``truth.x_p`` -> ``points.x_p``, ``q0`` -> ``start.q0``, ``q_d/p_d`` -> ``goal.*``).
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .camera import CONFIGURATIONS, A_bar as make_A_bar, is_rotation, mbar, project, rotation
+from .kinematics import DH, ROBOTS, fkine
+
+__all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
+           "LAWS", "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
+           "with_overrides", "replace"]
+
+BUILTIN = ("S1", "S2")
+LAWS = ("adaptive", "ibvs_true", "ibvs_wrong", "transpose_frozen")
+METHODS = ("rk4", "euler")
+N_JOINTS = 6
+ROT_TOL = 1e-6
+
+_KEYS: dict[str, tuple[str, ...]] = {
+    "": ("name", "description", "configuration", "robot", "camera", "points", "estimate",
+         "start", "goal", "controller", "integrator"),
+    "robot": ("name", "dh"),
+    "robot.dh": ("a", "d", "alpha", "offset"),
+    "camera": ("fku", "fkv", "u0", "v0", "phi_deg", "A_bar", "width", "height", "R_c",
+               "R_c_axis", "R_c_angle_deg", "p_c"),
+    "points": ("x_p",),
+    "estimate": ("fku_scale", "fkv_scale", "u0_offset", "v0_offset", "A_bar", "R_c_axis",
+                 "R_c_angle_deg", "R_c", "p_c_offset", "p_c", "x_p_offset", "x_p_noise", "seed",
+                 "x_p"),
+    "start": ("q0",),
+    "goal": ("q_d", "p_d"),
+    "controller": ("law", "k", "alpha", "epsilon", "gamma0", "gamma0_target", "u_max",
+                   "ibvs_gain", "sign_guard"),
+    "integrator": ("method", "dt", "T"),
+}
+# mutually exclusive groups of keys inside a table
+_ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {
+    "robot": [(("name",), ("dh",))],
+    "camera": [(("fku", "fkv", "u0", "v0", "phi_deg"), ("A_bar",)),
+               (("R_c",), ("R_c_axis", "R_c_angle_deg"))],
+    "estimate": [(("fku_scale", "fkv_scale", "u0_offset", "v0_offset"), ("A_bar",)),
+                 (("R_c_axis", "R_c_angle_deg"), ("R_c",)),
+                 (("p_c_offset",), ("p_c",)),
+                 (("x_p_offset", "x_p_noise", "seed"), ("x_p",))],
+    "goal": [(("q_d",), ("p_d",))],
+}
+_CONTROLLER_DEFAULTS: dict[str, Any] = dict(
+    law="adaptive", k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
+    u_max=0.0, ibvs_gain=1.0, sign_guard=True)
+_INTEGRATOR_DEFAULTS: dict[str, Any] = dict(method="rk4", dt=1e-3, T=10.0)
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario; ``field`` is the dotted name of the offending input field."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        self.detail = message
+        super().__init__(f"scenario field '{field}': {message}")
+
+
+# ---------------------------------------------------------------- typed field readers
+def _plain(x: Any) -> Any:
+    """Numpy values and tuples to plain Python (so overrides may pass numpy)."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    return x
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _num(x: Any, field: str, cond: str = "", allow: tuple[str, ...] = ()) -> float | str:
+    """A finite number; ``cond`` in {"", ">0", ">=0"}; strings in ``allow`` pass through."""
+    if isinstance(x, str) and x in allow:
+        return x
+    what = {"": "a finite number", ">0": "a positive number", ">=0": "a number >= 0"}[cond]
+    if allow:
+        what += " or " + " or ".join(repr(a) for a in allow)
+    if not _is_num(x) or not math.isfinite(x) or (cond == ">0" and not x > 0) \
+            or (cond == ">=0" and not x >= 0):
+        raise ScenarioError(field, f"must be {what}, got {x!r}")
+    return float(x)
+
+
+def _pos_int(x: Any, field: str, minimum: int = 1) -> int:
+    if isinstance(x, bool) or not isinstance(x, int) or x < minimum:
+        raise ScenarioError(field, f"must be an integer >= {minimum}, got {x!r}")
+    return x
+
+
+def _array(x: Any, field: str, shape: tuple[int, ...], what: str) -> NDArray[np.float64]:
+    """A finite float array of the given shape (-1 = any length >= 1)."""
+    ok = isinstance(x, list)
+    if ok:
+        try:
+            a = np.array(x, dtype=float)
+        except (TypeError, ValueError):
+            ok = False
+        else:
+            flat = np.array(x, dtype=object).reshape(-1) if a.ndim == len(shape) else []
+            ok = (a.ndim == len(shape) and all(s in (-1, t) for s, t in zip(shape, a.shape))
+                  and all(_is_num(v) for v in flat) and a.size > 0)
+    if not ok:
+        raise ScenarioError(field, f"must be {what}, got {x!r}")
+    if not np.all(np.isfinite(a)):
+        raise ScenarioError(field, f"all entries must be finite, got {x!r}")
+    a.setflags(write=False)
+    return a
+
+
+def _vec(x: Any, field: str, n: int) -> NDArray[np.float64]:
+    return _array(x, field, (n,), f"a list of {n} numbers")
+
+
+def _rot(x: Any, field: str) -> NDArray[np.float64]:
+    R = _array(x, field, (3, 3), "a 3x3 list of lists (rotation matrix)")
+    if not is_rotation(R, ROT_TOL):
+        err = np.max(np.abs(R.T @ R - np.eye(3)))
+        raise ScenarioError(field, f"must be a rotation matrix (R^T R = I and det R = +1 within "
+                                   f"{ROT_TOL:g}); |R^T R - I|max = {err:.3g}, "
+                                   f"det = {np.linalg.det(R):.6g}")
+    return R
+
+
+def _choice(x: Any, field: str, allowed: tuple[str, ...]) -> str:
+    if not isinstance(x, str) or x not in allowed:
+        raise ScenarioError(field, f"must be one of {', '.join(map(repr, allowed))}, got {x!r}")
+    return x
+
+
+def _table(d: Mapping[str, Any], key: str, required: bool = True) -> dict[str, Any]:
+    """Sub-table ``key`` of ``d`` with its keys checked against the schema."""
+    path = key
+    val = d.get(key.rsplit(".", 1)[-1])
+    if val is None:
+        if required:
+            raise ScenarioError(path, f"missing table [{path}]")
+        val = {}
+    if not isinstance(val, Mapping):
+        raise ScenarioError(path, f"must be a table, got {val!r}")
+    _check_keys(val, path)
+    for alts in _ALTERNATIVES.get(path, []):
+        present = [g for g in alts if any(k in val for k in g)]
+        if len(present) > 1 and path not in ("robot", "goal"):
+            raise ScenarioError(f"{path}.{present[1][0]}", "give either "
+                                + " or ".join("/".join(g) for g in alts) + ", not both")
+    return dict(val)
+
+
+def _unknown(key: str, path: str) -> str:
+    allowed = _KEYS[path]
+    near = difflib.get_close_matches(key, allowed, n=1)
+    hint = f" (did you mean '{near[0]}'?)" if near else ""
+    where = f"[{path}]" if path else "the top level"
+    return f"unknown key {key!r}{hint}; allowed keys in {where}: {', '.join(allowed)}"
+
+
+def _check_keys(d: Mapping[str, Any], path: str) -> None:
+    for k in d:
+        if k not in _KEYS[path]:
+            raise ScenarioError(f"{path}.{k}" if path else k, _unknown(k, path))
+
+
+def _points(x: Any, field: str, n: int = -1) -> NDArray[np.float64]:
+    what = f"a list of {n if n > 0 else 'N >= 4'} points [x, y, z]"
+    P = _array(x, field, (n, 3), what)
+    if P.shape[0] < 4:
+        raise ScenarioError(field, f"needs at least 4 points, got {P.shape[0]}")
+    out = np.ascontiguousarray(P.T)
+    out.setflags(write=False)
+    return out
+
+
+def _ro(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+# ---------------------------------------------------------------- the resolved scenario
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Controller parameters (see the module docstring for meanings and defaults)."""
+    law: str
+    k: float
+    alpha: float | str
+    epsilon: float
+    gamma0: float | str
+    gamma0_target: float
+    u_max: float
+    ibvs_gain: float
+    sign_guard: bool
+
+
+@dataclass(frozen=True)
+class IntegratorSettings:
+    """Fixed-step integration: ``method`` ("rk4" | "euler"), step ``dt`` and horizon ``T`` (s)."""
+    method: str
+    dt: float
+    T: float
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A fully resolved, validated scenario (arrays are read-only)."""
+    name: str
+    description: str
+    configuration: str
+    dh: DH
+    robot_name: str
+    A_bar: NDArray[np.float64]
+    R_c: NDArray[np.float64]
+    p_c: NDArray[np.float64]
+    x_p: NDArray[np.float64]
+    width: int
+    height: int
+    A_bar_hat: NDArray[np.float64]
+    R_c_hat: NDArray[np.float64]
+    p_c_hat: NDArray[np.float64]
+    x_p_hat: NDArray[np.float64]
+    q0: NDArray[np.float64]
+    q_d: NDArray[np.float64] | None
+    p_d: NDArray[np.float64]
+    controller: ControllerSettings
+    integrator: IntegratorSettings
+    inputs: dict[str, Any]  # the INPUT form it was built from (not compared)
+
+    @property
+    def n_points(self) -> int:
+        """Number of feature points N."""
+        return int(self.x_p.shape[1])
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        for f in fields(self):
+            if f.name == "inputs":
+                continue
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)
+                        and np.array_equal(a, b)):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The RESOLVED form: JSON-serialisable, explicit matrices, x_p as N rows."""
+        dh = {k: getattr(self.dh, k).tolist() for k in ("a", "d", "alpha", "offset")}
+        return {
+            "name": self.name, "description": self.description,
+            "configuration": self.configuration,
+            "robot": {"name": self.robot_name, "dh": dh},
+            "camera": {"width": self.width, "height": self.height},
+            "truth": {"A_bar": self.A_bar.tolist(), "R_c": self.R_c.tolist(),
+                      "p_c": self.p_c.tolist(), "x_p": self.x_p.T.tolist()},
+            "estimate": {"A_bar": self.A_bar_hat.tolist(), "R_c": self.R_c_hat.tolist(),
+                         "p_c": self.p_c_hat.tolist(), "x_p": self.x_p_hat.T.tolist()},
+            "q0": self.q0.tolist(),
+            "q_d": None if self.q_d is None else self.q_d.tolist(),
+            "p_d": self.p_d.tolist(),
+            "controller": {f.name: getattr(self.controller, f.name)
+                           for f in fields(self.controller)},
+            "integrator": {f.name: getattr(self.integrator, f.name)
+                           for f in fields(self.integrator)},
+        }
+
+
+# ---------------------------------------------------------------- input form -> Scenario
+def _robot(d: Mapping[str, Any]) -> tuple[DH, str]:
+    rob = _table(d, "robot", required=False) or {"name": "puma560"}
+    if "dh" in rob:
+        t = _table(rob, "robot.dh")
+        vals = {}
+        for k in ("a", "d", "alpha", "offset"):
+            if k not in t:
+                if k == "offset":
+                    continue
+                raise ScenarioError(f"robot.dh.{k}", "missing (a, d, alpha are required)")
+            vals[k] = _joints(t[k], f"robot.dh.{k}")
+        name = rob.get("name", "custom")
+        if not isinstance(name, str):
+            raise ScenarioError("robot.name", f"must be a string, got {name!r}")
+        return DH(**vals), name
+    name = rob.get("name")
+    if not isinstance(name, str) or name.lower() not in ROBOTS:
+        raise ScenarioError("robot.name", f"unknown robot {name!r}; built-in robots: "
+                            f"{', '.join(ROBOTS)} (or give a [robot.dh] table)")
+    return ROBOTS[name.lower()], name.lower()
+
+
+def _camera(d: Mapping[str, Any]) -> tuple[NDArray, NDArray, NDArray, int, int]:
+    c = _table(d, "camera")
+    if "A_bar" in c:
+        A = _array(c["A_bar"], "camera.A_bar", (2, 3), "a 2x3 list of lists")
+        for (i, j), nm in (((0, 0), "A_bar[0][0] (f*k_u)"), ((1, 1), "A_bar[1][1]")):
+            if not A[i, j] > 0:
+                raise ScenarioError("camera.A_bar", f"{nm} must be positive, got {A[i, j]!r}")
+    else:
+        vals = {}
+        for k in ("fku", "fkv", "u0", "v0"):
+            if k not in c:
+                raise ScenarioError(f"camera.{k}", "missing (give fku, fkv, u0, v0 or A_bar)")
+            vals[k] = _num(c[k], f"camera.{k}", ">0" if k.startswith("fk") else "")
+        phi = _num(c.get("phi_deg", 90.0), "camera.phi_deg")
+        if not 0.0 < phi < 180.0:
+            raise ScenarioError("camera.phi_deg", f"must be in (0, 180) degrees, got {phi!r}")
+        A = _ro(make_A_bar(phi=math.radians(phi), **vals))
+    w = _pos_int(c.get("width"), "camera.width")
+    h = _pos_int(c.get("height"), "camera.height")
+    if "R_c" in c:
+        R = _rot(c["R_c"], "camera.R_c")
+    elif "R_c_axis" in c or "R_c_angle_deg" in c:
+        R = _axis_angle(c, "camera", np.eye(3))
+    else:
+        raise ScenarioError("camera.R_c", "missing (give R_c or R_c_axis + R_c_angle_deg)")
+    if "p_c" not in c:
+        raise ScenarioError("camera.p_c", "missing")
+    return A, R, _vec(c["p_c"], "camera.p_c", 3), w, h
+
+
+def _axis_angle(t: Mapping[str, Any], path: str, R0: NDArray, required: bool = True) -> NDArray:
+    if "R_c_angle_deg" not in t and not required:
+        return _ro(R0)
+    for k in ("R_c_axis", "R_c_angle_deg"):
+        if k not in t:
+            raise ScenarioError(f"{path}.{k}", "missing (R_c_axis and R_c_angle_deg go together)")
+    axis = _vec(t["R_c_axis"], f"{path}.R_c_axis", 3)
+    if not np.linalg.norm(axis) > 0:
+        raise ScenarioError(f"{path}.R_c_axis", "must be a nonzero 3-vector")
+    ang = _num(t["R_c_angle_deg"], f"{path}.R_c_angle_deg")
+    return _ro(R0 @ rotation(axis, math.radians(ang)))
+
+
+def _estimate(d: Mapping[str, Any], A: NDArray, R: NDArray, p: NDArray, X: NDArray):
+    e = _table(d, "estimate", required=False)
+    if "A_bar" in e:
+        Ah = _array(e["A_bar"], "estimate.A_bar", (2, 3), "a 2x3 list of lists")
+    else:
+        su = _num(e.get("fku_scale", 1.0), "estimate.fku_scale", ">0")
+        sv = _num(e.get("fkv_scale", 1.0), "estimate.fkv_scale", ">0")
+        du = _num(e.get("u0_offset", 0.0), "estimate.u0_offset")
+        dv = _num(e.get("v0_offset", 0.0), "estimate.v0_offset")
+        Ah = _ro(np.column_stack([np.diag([su, sv]) @ A[:, :2], A[:, 2] + [du, dv]]))
+    if "R_c" in e:
+        Rh = _rot(e["R_c"], "estimate.R_c")
+    else:
+        Rh = _axis_angle(e, "estimate", R, required="R_c_axis" in e)
+    ph = _vec(e["p_c"], "estimate.p_c", 3) if "p_c" in e else \
+        _ro(p + _vec(e.get("p_c_offset", [0.0] * 3), "estimate.p_c_offset", 3))
+    if "x_p" in e:
+        Xh = _points(e["x_p"], "estimate.x_p", X.shape[1])
+    else:
+        off = _vec(e.get("x_p_offset", [0.0] * 3), "estimate.x_p_offset", 3)
+        noise = _num(e.get("x_p_noise", 0.0), "estimate.x_p_noise", ">=0")
+        seed = _pos_int(e.get("seed", 0), "estimate.seed", 0)
+        U = np.random.default_rng(seed).uniform(-noise, noise, size=(X.shape[1], 3))
+        Xh = _ro(X + off[:, None] + U.T)
+    return Ah, Rh, ph, Xh
+
+
+def _settings(d: Mapping[str, Any]) -> tuple[ControllerSettings, IntegratorSettings]:
+    c = {**_CONTROLLER_DEFAULTS, **_table(d, "controller", required=False)}
+    f = "controller."
+    sg = c["sign_guard"]
+    if not isinstance(sg, bool):
+        raise ScenarioError(f + "sign_guard", f"must be true or false, got {sg!r}")
+    ctl = ControllerSettings(
+        law=_choice(c["law"], f + "law", LAWS), k=_num(c["k"], f + "k", ">0"),
+        alpha=_num(c["alpha"], f + "alpha", ">0", ("auto",)),
+        epsilon=_num(c["epsilon"], f + "epsilon", ">0"),
+        gamma0=_num(c["gamma0"], f + "gamma0", ">0", ("group",)),
+        gamma0_target=_num(c["gamma0_target"], f + "gamma0_target", ">0"),
+        u_max=_num(c["u_max"], f + "u_max", ">=0"),
+        ibvs_gain=_num(c["ibvs_gain"], f + "ibvs_gain", ">0"), sign_guard=sg)
+    i = {**_INTEGRATOR_DEFAULTS, **_table(d, "integrator", required=False)}
+    integ = IntegratorSettings(method=_choice(i["method"], "integrator.method", METHODS),
+                               dt=_num(i["dt"], "integrator.dt", ">0"),
+                               T=_num(i["T"], "integrator.T", ">0"))
+    if integ.dt > integ.T:
+        raise ScenarioError("integrator.dt", f"must not exceed T = {integ.T}, got {integ.dt}")
+    return ctl, integ
+
+
+def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
+    """Validate an INPUT-form dict (parsed TOML) and resolve it; ``check`` runs check_start."""
+    d = _plain(d)
+    if not isinstance(d, dict):
+        raise ScenarioError("file", f"a scenario must be a table, got {type(d).__name__}")
+    _check_keys(d, "")
+    for k in ("name", "configuration"):
+        if k not in d:
+            raise ScenarioError(k, "missing")
+    for k in ("name", "description"):
+        if not isinstance(d.get(k, ""), str):
+            raise ScenarioError(k, f"must be a string, got {d[k]!r}")
+    conf = _choice(d["configuration"], "configuration", CONFIGURATIONS)
+    dh, robot_name = _robot(d)
+    A, R, p, w, h = _camera(d)
+    X = _points(_table(d, "points").get("x_p"), "points.x_p")
+    Ah, Rh, ph, Xh = _estimate(d, A, R, p, X)
+    q0 = _joints(_table(d, "start").get("q0"), "start.q0")
+    g = _table(d, "goal")
+    q_d = _joints(g["q_d"], "goal.q_d") if "q_d" in g else None
+    if q_d is None and "p_d" not in g:
+        raise ScenarioError("goal", "missing goal: give q_d or p_d")
+    if q_d is not None:
+        R_rd, x_rd = fkine(q_d, dh)
+        z = mbar(conf, R, p, X, R_rd, x_rd)[2]
+        if np.any(z <= 0):
+            i = int(np.argmax(z <= 0))
+            raise ScenarioError("goal", f"true feature point {i + 1} is behind the camera at "
+                                        f"q_d (z = {z[i]:.4g} m)")
+        p_d = _ro(project(conf, A, R, p, X, R_rd, x_rd)[0])
+        if "p_d" in g:
+            given = _vec(g["p_d"], "goal.p_d", 2 * X.shape[1])
+            if not np.allclose(given, p_d, rtol=0, atol=1e-6):
+                raise ScenarioError("goal.p_d", "disagrees with the projection at goal.q_d "
+                                    f"(max difference {np.max(np.abs(given - p_d)):.3g} px)")
+    else:
+        p_d = _vec(g["p_d"], "goal.p_d", 2 * X.shape[1])
+    ctl, integ = _settings(d)
+    s = Scenario(name=d["name"], description=d.get("description", ""), configuration=conf,
+                 dh=dh, robot_name=robot_name, A_bar=A, R_c=R, p_c=p, x_p=X, width=w,
+                 height=h, A_bar_hat=Ah, R_c_hat=Rh, p_c_hat=ph, x_p_hat=Xh, q0=q0, q_d=q_d,
+                 p_d=p_d, controller=ctl, integrator=integ, inputs=copy.deepcopy(d))
+    if check:
+        check_start(s)
+    return s
+
+
+def _joints(x: Any, field: str) -> NDArray[np.float64]:
+    if x is None:
+        raise ScenarioError(field, "missing")
+    if not (isinstance(x, list) and len(x) == N_JOINTS):
+        raise ScenarioError(field, f"must be a list of {N_JOINTS} numbers (this project uses "
+                                   f"6-joint robots), got {x!r}")
+    return _vec(x, field, N_JOINTS)
+
+
+def check_start(s: Scenario) -> None:
+    """Raise ScenarioError unless every true point is in front of the camera and inside the image
+    at q0 (field "start.q0") and every goal pixel p_d is inside the image (field "goal")."""
+    R_r, x_r = fkine(s.q0, s.dh)
+    z = mbar(s.configuration, s.R_c, s.p_c, s.x_p, R_r, x_r)[2]
+    for i in range(s.n_points):
+        if z[i] <= 0:
+            raise ScenarioError("start.q0", f"true feature point {i + 1} (points.x_p row "
+                                f"{i + 1}) is behind the camera at q0 (z = {z[i]:.4g} m)")
+    p = project(s.configuration, s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)[0]
+    for field, pix, when in (("start.q0", p, "at q0"), ("goal", s.p_d, "in the goal p_d")):
+        for i in range(s.n_points):
+            u, v = pix[2 * i], pix[2 * i + 1]
+            if not (0.0 <= u <= s.width and 0.0 <= v <= s.height):
+                raise ScenarioError(field, f"true feature point {i + 1} is outside the "
+                                    f"{s.width}x{s.height} image {when}: (u, v) = "
+                                    f"({u:.1f}, {v:.1f})")
+
+
+# ---------------------------------------------------------------- resolved form, files
+_RESOLVED_KEYS = ("name", "description", "configuration", "robot", "camera", "truth",
+                  "estimate", "q0", "q_d", "p_d", "controller", "integrator")
+
+
+def _resolved_to_input(d: Mapping[str, Any]) -> dict[str, Any]:
+    for k in d:
+        if k not in _RESOLVED_KEYS:
+            raise ScenarioError(k, f"unknown key in a resolved scenario; allowed keys: "
+                                   f"{', '.join(_RESOLVED_KEYS)}")
+    t = d.get("truth")
+    if not isinstance(t, Mapping):
+        raise ScenarioError("truth", "missing or not a table")
+    for k in t:
+        if k not in ("A_bar", "R_c", "p_c", "x_p"):
+            raise ScenarioError(f"truth.{k}", "unknown key; allowed keys in truth: "
+                                              "A_bar, R_c, p_c, x_p")
+    cam = dict(d.get("camera") or {})
+    out: dict[str, Any] = {k: d[k] for k in ("name", "description", "configuration") if k in d}
+    out["robot"] = d.get("robot", {"name": "puma560"})
+    out["camera"] = {**cam, **{k: t[k] for k in ("A_bar", "R_c", "p_c") if k in t}}
+    out["points"] = {"x_p": t.get("x_p")}
+    out["estimate"] = dict(d.get("estimate") or {})
+    out["start"] = {"q0": d.get("q0")}
+    out["goal"] = {k: d[k] for k in ("q_d", "p_d") if d.get(k) is not None}
+    for k in ("controller", "integrator"):
+        if k in d:
+            out[k] = d[k]
+    return out
+
+
+def from_dict(d: Mapping[str, Any], check: bool = True) -> Scenario:
+    """Build a Scenario from the RESOLVED form (``to_dict``); an INPUT-form dict also works."""
+    d = _plain(d)
+    if not isinstance(d, dict):
+        raise ScenarioError("file", f"a scenario must be a table, got {type(d).__name__}")
+    return from_input(_resolved_to_input(d) if "truth" in d else d, check)
+
+
+def builtin_toml(name: str) -> str:
+    """The shipped TOML text of a built-in scenario ("S1", "S2", case-insensitive)."""
+    key = str(name).upper()
+    if key not in BUILTIN:
+        raise ScenarioError("file", f"unknown built-in scenario {name!r}; built-in: "
+                                    f"{', '.join(BUILTIN)}")
+    return resources.files("vsgen.runtime").joinpath("scenarios", f"{key}.toml").read_text()
+
+
+def load(source: str | os.PathLike[str] | Mapping[str, Any], check: bool = True) -> Scenario:
+    """Load a built-in name, a .toml (input form) or .json (resolved form) file, or a dict."""
+    if isinstance(source, Mapping):
+        return from_dict(source, check)
+    path = Path(source)
+    if isinstance(source, str) and source.upper() in BUILTIN and not path.exists():
+        return from_input(tomllib.loads(builtin_toml(source)), check)
+    if not path.is_file():
+        raise ScenarioError("file", f"no such scenario file {str(path)!r} (built-in scenarios: "
+                                    f"{', '.join(BUILTIN)})")
+    suffix = path.suffix.lower()
+    try:
+        text = path.read_text(encoding="utf-8")
+        if suffix == ".toml":
+            data = tomllib.loads(text)
+        elif suffix == ".json":
+            data = json.loads(text)
+        else:
+            raise ScenarioError("file", f"{str(path)!r}: must end in .toml or .json")
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ScenarioError("file", f"{str(path)!r} is not valid {suffix[1:].upper()}: {e}") from None
+    try:
+        return from_dict(data, check) if suffix == ".json" else from_input(data, check)
+    except ScenarioError as e:
+        raise ScenarioError(e.field, f"{e.detail} (in {str(path)!r})") from None
+
+
+# ---------------------------------------------------------------- overrides
+_VECTOR_DEFAULTS = {"estimate.p_c_offset": [0.0] * 3, "estimate.x_p_offset": [0.0] * 3,
+                    "robot.dh.offset": [0.0] * N_JOINTS}
+
+
+def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    table, i = "", 0
+    node: Any = d
+    while i < len(parts) and (table + "." + parts[i]).strip(".") in _KEYS:  # walk tables
+        key = parts[i]
+        path = (table + "." + key).strip(".")
+        if i == len(parts) - 1:
+            break
+        if path == "robot.dh" and "dh" not in node:
+            name = str(node.get("name", "puma560")).lower()
+            if name not in ROBOTS:
+                raise ScenarioError(dotted, f"no dh table to modify and {name!r} is not built-in")
+            node["dh"] = {k: getattr(ROBOTS[name], k).tolist() for k in _KEYS["robot.dh"]}
+        if not isinstance(node.get(key), dict):
+            node[key] = {}
+        node, table, i = node[key], path, i + 1
+    key = parts[i]
+    if key not in _KEYS[table]:
+        raise ScenarioError(dotted, _unknown(key, table))
+    field = (table + "." + key).strip(".")
+    idx = parts[i + 1:]
+    if idx and not all(p.isdigit() for p in idx):
+        raise ScenarioError(dotted, f"'{field}' has no sub-field {'.'.join(idx)!r} "
+                                    "(only list indices such as 'start.q0.2' are allowed)")
+    if not idx:
+        if value is None:
+            node.pop(key, None)
+            return
+        for alts in _ALTERNATIVES.get(table, []):  # setting one alternative drops the others
+            for group in alts:
+                if key in group and not (table == "robot" and key == "dh"):
+                    for other in alts:
+                        if other is not group:
+                            for k in other:
+                                node.pop(k, None)
+        node[key] = value
+        return
+    if key not in node and field in _VECTOR_DEFAULTS:
+        node[key] = list(_VECTOR_DEFAULTS[field])
+    target = node.get(key)
+    for n, p in enumerate(idx):
+        j = int(p)
+        if not isinstance(target, list) or j >= len(target):
+            raise ScenarioError(dotted, f"index {j} out of range for '{field}' "
+                                        f"(value {node.get(key)!r})")
+        if n == len(idx) - 1:
+            target[j] = value
+        else:
+            target = target[j]
+
+
+def with_overrides(base: Scenario | Mapping[str, Any], overrides: Mapping[str, Any],
+                   check: bool = True) -> Scenario:
+    """Apply dotted-name overrides to the INPUT form of ``base`` and re-validate everything.
+
+    ``base`` is a Scenario (its ``inputs`` are used), an input-form dict or a resolved dict.
+    """
+    if isinstance(base, Scenario):
+        d = copy.deepcopy(base.inputs)
+    else:
+        b = _plain(base)
+        d = _resolved_to_input(b) if isinstance(b, dict) and "truth" in b else copy.deepcopy(b)
+    for name, value in overrides.items():
+        if not isinstance(name, str) or not name:
+            raise ScenarioError(str(name), "override names must be dotted strings")
+        _set(d, name, copy.deepcopy(_plain(value)))
+    return from_input(d, check)
+
+
+def replace(scenario: Scenario, check: bool = True, **overrides: Any) -> Scenario:
+    """Keyword form of with_overrides: ``replace(s, controller__k=4e-4)`` ("__" means ".")."""
+    return with_overrides(scenario, {k.replace("__", "."): v for k, v in overrides.items()}, check)
