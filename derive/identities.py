@@ -70,8 +70,7 @@ def identities(m: Model) -> list[Identity]:
         mixed = _printed_transposed(m)
         out.append(Identity("rate_printed_mixed",
                             "(10) with R_r transposed and mixed Jacobian [v; R_rᵀω]", "(10)",
-                            _flat(m.mbar_dot), _flat(mixed),
-                            _flat([a - b for a, b in zip(m.mbar_dot, mixed)])))
+                            _flat(m.mbar_dot), _flat(mixed), None))  # needs R_rᵀR_r = I
         z_printed = [pr[2] for pr in printed]
         out.append(Identity("zdot_printed", "dz_i/dt = (14) as printed", "(14)",
                             list(m.z_dot), z_printed, None, holds=False, erratum=1))

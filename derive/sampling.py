@@ -36,6 +36,13 @@ class Evaluator:
         self.model = m
         self.symbols = syms
         self._cache: dict[int, tuple[object, se.Lambdify]] = {}
+        th = se.DenseMatrix(m.p, 1, list(m.theta_hat))
+        n = m.n_points
+        self.z = se.DenseMatrix(n, 1, m.z)
+        self.numerators = se.DenseMatrix(2 * n, 1, [v for blk in m.numerators for v in blk])
+        self.theta = m.param.theta()
+        self.n_hat = m.param.N * th
+        self.z_hat = m.param.Zd * th
 
     def __call__(self, exprs, state: dict[str, np.ndarray]) -> np.ndarray:
         key = id(exprs)
@@ -68,18 +75,18 @@ def sample_state(model: Model, ev: Evaluator, rng: np.random.Generator,
                   + list(phys["x_p"].T.ravel()) + list(Rr.ravel()) + list(xr) + list(vals["nu"]))
         vec[: len(values)] = values
         state = {"vector": vec}
-        z = ev(se.DenseMatrix(n, 1, m.z), state)
+        z = ev(ev.z, state)
         if np.min(np.abs(z)) < 0.1 and physical is None:
             continue
-        num = ev(se.DenseMatrix(2 * n, 1, [v for blk in m.numerators for v in blk]), state)
+        num = ev(ev.numerators, state)
         p = num / np.repeat(z, 2)
-        theta = ev(m.param.theta(), state)
+        theta = ev(ev.theta, state)
         theta_hat = theta * (1 + 0.2 * rng.normal(size=theta.size))
         off = len(values)
         vec[off: off + 2 * n] = p
         vec[off + 2 * n: off + 4 * n] = vals["p_d"]
-        nh = ev(m.param.N * se.DenseMatrix(m.p, 1, list(m.theta_hat)), _with(vec, off + 6 * n, theta_hat))
-        zh = ev(m.param.Zd * se.DenseMatrix(m.p, 1, list(m.theta_hat)), _with(vec, off + 6 * n, theta_hat))
+        nh = ev(ev.n_hat, _with(vec, off + 6 * n, theta_hat))
+        zh = ev(ev.z_hat, _with(vec, off + 6 * n, theta_hat))
         if np.min(np.abs(zh)) < 0.1 and physical is None:
             continue
         vec[off + 4 * n: off + 6 * n] = nh / np.repeat(zh, 2)

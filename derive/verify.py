@@ -35,7 +35,10 @@ class CheckResult:
     expected: str
 
     def to_json(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["passed"] = bool(self.passed)
+        d["residual"] = float(self.residual) if self.residual == self.residual else None
+        return d
 
 
 def relative_residual(lhs: np.ndarray, rhs: np.ndarray) -> float:

@@ -1,2 +1,44 @@
-def main():
-    print("hi")
+"""The ``vsgen`` command. Subcommands dispatch lazily, so that the simulator never imports
+the symbolic engine: only ``derive`` and ``verify`` load ``vsgen.derive``."""
+from __future__ import annotations
+
+import sys
+
+COMMANDS = {
+    "derive": ("vsgen.derive.cli", "derive_main", "derive and write generated/ (--check: compare)"),
+    "verify": ("vsgen.derive.cli", "verify_main", "prove and check every identity of the paper"),
+    "simulate": ("vsgen.runtime.simulate_cli", "simulate_main", "run a scenario in closed loop"),
+    "scenario": ("vsgen.runtime.simulate_cli", "scenario_main", "print a built-in scenario as TOML"),
+    "bench": ("vsgen.runtime.bench", "bench_main", "measure every performance figure"),
+    "sweep": ("vsgen.runtime.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
+    "report": ("vsgen.runtime.report", "report_main", "reproduction report of the paper's claims"),
+}
+
+
+def usage() -> str:
+    lines = ["usage: vsgen <command> [options]", "", "commands:"]
+    lines += [f"  {name:<10} {help_}" for name, (_, _, help_) in COMMANDS.items()]
+    lines += ["", "vsgen <command> --help for the options of a command"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"vsgen: unknown command '{name}'\n\n{usage()}", file=sys.stderr)
+        return 2
+    import importlib
+    module, func, _ = COMMANDS[name]
+    try:
+        return int(getattr(importlib.import_module(module), func)(rest) or 0)
+    except KeyboardInterrupt:
+        print("vsgen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
