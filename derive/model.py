@@ -208,3 +208,12 @@ class Model:
         for r in range(n2):
             F[r, r] = 1 / depths[r // 2]
         return F
+
+    def interaction_nu(self, theta: se.DenseMatrix) -> tuple[se.DenseMatrix, list[se.Basic]]:
+        """z_i ṗ_i = d/dt(W1Θ1i) − p_i d/dt(W2Θ2i) as a 2N×6 matrix in ν, and the depths per row."""
+        n_th = self.param.N * theta
+        z_th = self.param.Zd * theta
+        rates = [time_derivative(n_th[r], self.s) - self.s.p[r] * time_derivative(z_th[r // 2], self.s)
+                 for r in range(2 * self.n_points)]
+        G = jacobian_nu(se.DenseMatrix(2 * self.n_points, 1, rates), self.s)
+        return G, [se.expand(z_th[r // 2]) for r in range(2 * self.n_points)]

@@ -1,0 +1,187 @@
+"""The public CasADi functions of a configuration, built from the symbolic model.
+
+SymEngine expressions are translated node by node into CasADi SX (Add/Mul arguments in a
+sorted order, so the SX graph, and with it the generated C, does not depend on hashing).
+ν = J_r u is formed inside the functions, so R_r, x_r, J_r stay inputs (NOTES §1).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import symengine as se
+
+from .model import Model
+from . import robot
+
+
+class Translator:
+    """SymEngine → CasADi SX with a symbol table and memoisation."""
+
+    def __init__(self, table: dict[str, ca.SX]):
+        self.table = table
+        self.memo: dict[se.Basic, ca.SX] = {}
+
+    def __call__(self, e: se.Basic) -> ca.SX:
+        hit = self.memo.get(e)
+        if hit is not None:
+            return hit
+        out = self._convert(e)
+        self.memo[e] = out
+        return out
+
+    def _convert(self, e: se.Basic) -> ca.SX:
+        if isinstance(e, se.Symbol):
+            try:
+                return self.table[e.name]
+            except KeyError:
+                raise KeyError(f"symbol {e.name} has no CasADi input") from None
+        if e.is_Number:
+            return ca.SX(float(e))
+        args = sorted(e.args, key=str)
+        if isinstance(e, se.Add):
+            acc = self(args[0])
+            for a in args[1:]:
+                acc = acc + self(a)
+            return acc
+        if isinstance(e, se.Mul):
+            acc = self(args[0])
+            for a in args[1:]:
+                acc = acc * self(a)
+            return acc
+        if isinstance(e, se.Pow):
+            base, exp = e.args
+            if exp.is_Integer and int(exp) == 2:
+                b = self(base)
+                return b * b
+            if exp.is_Integer and int(exp) == -1:
+                return 1 / self(base)
+            return ca.power(self(base), self(exp))
+        raise TypeError(f"cannot translate {type(e).__name__}: {e}")
+
+    def matrix(self, m, rows: int, cols: int) -> ca.SX:
+        """Dense SX from a row-major sequence, structural zeros kept as zeros (sparse)."""
+        out = ca.SX(rows, cols)
+        vals = list(m)
+        for r in range(rows):
+            for c in range(cols):
+                v = vals[r * cols + c]
+                if v != 0:
+                    out[r, c] = self(v)
+        return out
+
+
+class Inputs:
+    """The CasADi input symbols shared by all functions of one configuration."""
+
+    def __init__(self, m: Model):
+        n, p = m.n_points, m.p
+        self.R_r, self.x_r = ca.SX.sym("R_r", 3, 3), ca.SX.sym("x_r", 3)
+        self.J_r, self.u = ca.SX.sym("J_r", 6, 6), ca.SX.sym("u", 6)
+        self.p, self.p_d, self.p_hat = (ca.SX.sym(s, 2 * n) for s in ("p", "p_d", "p_hat"))
+        self.Theta, self.Theta_hat = ca.SX.sym("Theta", p), ca.SX.sym("Theta_hat", p)
+        self.k = ca.SX.sym("k")
+        self.A_bar, self.R_c = ca.SX.sym("A_bar", 2, 3), ca.SX.sym("R_c", 3, 3)
+        self.p_c, self.x_p = ca.SX.sym("p_c", 3), ca.SX.sym("x_p", 3, n)
+
+    def table(self, m: Model, nu: ca.SX, theta: ca.SX | None = None) -> dict[str, ca.SX]:
+        t: dict[str, ca.SX] = {}
+        for j in range(3):
+            t[f"xr{j + 1}"] = self.x_r[j]
+            t[f"pc{j + 1}"] = self.p_c[j]
+            for k in range(3):
+                t[f"Rr{j + 1}{k + 1}"] = self.R_r[j, k]
+                t[f"Rc{j + 1}{k + 1}"] = self.R_c[j, k]
+        for a in range(2):
+            for j in range(3):
+                t[f"a{a + 1}{j + 1}"] = self.A_bar[a, j]
+        for i in range(m.n_points):
+            for k in range(3):
+                t[f"x{k + 1}_{i + 1}"] = self.x_p[k, i]
+            for a, c in enumerate(("u", "v")):
+                t[f"{c}_{i + 1}"] = self.p[2 * i + a]
+                t[f"{c}d_{i + 1}"] = self.p_d[2 * i + a]
+                t[f"{c}h_{i + 1}"] = self.p_hat[2 * i + a]
+        for l in range(6):
+            t[f"nu{l + 1}"] = nu[l]
+        if theta is not None:
+            for j in range(m.p):
+                t[f"thh{j}"] = theta[j]
+        return t
+
+
+def build(m: Model) -> dict[str, ca.Function]:
+    """All CasADi functions of one configuration (dense outputs), plus the sparse core."""
+    I = Inputs(m)
+    n, p = m.n_points, m.p
+    nu = ca.mtimes(I.J_r, I.u)
+    zero_nu = ca.SX.zeros(6)
+    theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
+
+    def tr(nu_expr, theta=None) -> Translator:
+        return Translator(I.table(m, nu_expr, theta))
+
+    f: dict[str, ca.Function] = {}
+    T = tr(zero_nu)
+    f["theta"] = ca.Function("theta", [I.A_bar, I.R_c, I.p_c, I.x_p],
+                             [ca.densify(T.matrix(m.param.theta(), p, 1))],
+                             ["A_bar", "R_c", "p_c", "x_p"], ["Theta"])
+    num = T.matrix([v for blk in m.numerators for v in blk], 2 * n, 1)
+    z = T.matrix(m.z, n, 1)
+    pix = num / ca.repmat(z, 1, 1)[[i // 2 for i in range(2 * n)]]
+    f["pixels"] = ca.Function("pixels", [I.A_bar, I.R_c, I.p_c, I.x_p, I.R_r, I.x_r],
+                              [ca.densify(pix), ca.densify(z)],
+                              ["A_bar", "R_c", "p_c", "x_p", "R_r", "x_r"], ["p", "z"])
+
+    Tth = tr(zero_nu, I.Theta)
+    N = Tth.matrix(m.param.N, 2 * n, p)
+    Zd = Tth.matrix(m.param.Zd, n, p)
+    n_hat = ca.mtimes(N, I.Theta)
+    z_hat = ca.mtimes(Zd, I.Theta)
+    p_hat = n_hat / z_hat[[i // 2 for i in range(2 * n)]]
+    f["predict"] = ca.Function("predict", [I.R_r, I.x_r, I.Theta], [ca.densify(p_hat), ca.densify(z_hat)],
+                               ["R_r", "x_r", "Theta"], ["p_hat", "z_hat"])
+    f["depth_regressor"] = ca.Function("depth_regressor", [I.R_r, I.x_r], [ca.densify(Zd)],
+                                       ["R_r", "x_r"], ["Zd"])
+
+    Tnu = tr(nu)
+    W3 = Tnu.matrix(m.W3, 2 * n, p)
+    Wbar = Tnu.matrix(m.Wbar, 2 * n, p)
+    f["regressors"] = ca.Function("regressors", [I.R_r, I.x_r, I.J_r, I.u, I.p, I.p_d, I.p_hat],
+                                  [ca.densify(W3), ca.densify(Wbar)],
+                                  ["R_r", "x_r", "J_r", "u", "p", "p_d", "p_hat"], ["W3", "Wbar"])
+
+    Pi_nu = tr(zero_nu, I.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, 6)
+    Pi = ca.mtimes(Pi_nu, I.J_r)
+    f["Pi"] = ca.Function("Pi", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta], [ca.densify(Pi)],
+                          ["R_r", "x_r", "J_r", "p", "p_d", "Theta"], ["Pi"])
+    e = I.p - I.p_d
+    Pi_hat = ca.substitute(Pi, I.Theta, I.Theta_hat)
+    u_ctl = -I.k * ca.mtimes(Pi_hat.T, e)
+    f["control"] = ca.Function("control", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta_hat, I.k],
+                               [ca.densify(u_ctl)], ["R_r", "x_r", "J_r", "p", "p_d", "Theta_hat", "k"], ["u"])
+    L = interaction(m, I, tr)
+    f["interaction"] = ca.Function("interaction", [I.R_r, I.x_r, I.J_r, I.p, I.Theta], [ca.densify(L)],
+                                   ["R_r", "x_r", "J_r", "p", "Theta"], ["L"])
+
+    # the core of one controller step for the C kernel: sparse regressors at the computed u
+    zh_core = ca.substitute(z_hat, I.Theta, I.Theta_hat)
+    ph_core = ca.substitute(p_hat, I.Theta, I.Theta_hat)
+    W3_core = ca.substitute(W3, I.u, u_ctl)
+    Wbar_core = ca.substitute(Wbar, I.p_hat, ph_core)
+    f["core"] = ca.Function("core", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta_hat, I.k],
+                            [u_ctl, ph_core, zh_core, W3_core, Wbar_core, Zd],
+                            ["R_r", "x_r", "J_r", "p", "p_d", "Theta_hat", "k"],
+                            ["u", "p_hat", "z_hat", "W3", "Wbar", "Zd"])
+    return f
+
+
+def interaction(m: Model, I: Inputs, tr) -> ca.SX:
+    """L(Θ) with ṗ = L u (eqs. 8, 18): rows of Model.interaction_nu divided by the depths."""
+    G, depths = m.interaction_nu(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
+    T = tr(ca.SX.zeros(6), I.Theta)
+    Lnu = T.matrix(G, 2 * m.n_points, 6)
+    zz = T.matrix(depths, 2 * m.n_points, 1)
+    return ca.mtimes(Lnu / ca.repmat(zz, 1, 6), I.J_r)
+
+
+def robot_functions() -> dict[str, ca.Function]:
+    return robot.functions()

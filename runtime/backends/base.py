@@ -1,0 +1,148 @@
+"""The backend interface: the generated functions with checked inputs, natural numpy shapes.
+
+Inputs are named as in the manifest (``R_r`` 3×3, ``x_r`` 3, ``J_r`` 6×6 base-frame rows
+[v; ω], ``p`` 2N stacked [u1, v1, ...], ``x_p`` 3×N, ...). A wrong name or shape raises
+BackendError naming the function, the input and the expected shape.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+class BackendError(RuntimeError):
+    """A generated function could not be loaded or was called wrongly."""
+
+
+@dataclass
+class ClosedLoopState:
+    """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ, Γ⁻¹] (column-major)."""
+
+    x: np.ndarray
+    p: int
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.x[:6]
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        return self.x[6:6 + self.p]
+
+    @property
+    def Gamma(self) -> np.ndarray:
+        p = self.p
+        return self.x[6 + p:6 + p + p * p].reshape(p, p, order="F")
+
+    @property
+    def Gamma_inv(self) -> np.ndarray:
+        p = self.p
+        return self.x[6 + p + p * p:].reshape(p, p, order="F")
+
+    def copy(self) -> "ClosedLoopState":
+        return ClosedLoopState(self.x.copy(), self.p)
+
+    @classmethod
+    def pack(cls, q, theta_hat, Gamma, Gamma_inv) -> "ClosedLoopState":
+        p = len(theta_hat)
+        x = np.concatenate([np.asarray(q, float), np.asarray(theta_hat, float),
+                            np.asarray(Gamma, float).ravel(order="F"),
+                            np.asarray(Gamma_inv, float).ravel(order="F")])
+        return cls(x, p)
+
+
+def as_input(fn: str, name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """Check and convert one input; vectors may be given as (n,) or (n, 1)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise BackendError(f"{fn}: input '{name}' must be numeric with shape {shape}") from None
+    want = tuple(shape)
+    if want == (1, 1) and a.ndim == 0:
+        return a.reshape(1)
+    if want[-1:] == (1,) and len(want) == 2:
+        ok = a.shape in (want, want[:1])
+    else:
+        ok = a.shape == want
+    if not ok:
+        raise BackendError(f"{fn}: input '{name}' has shape {a.shape}, expected {want}")
+    return a.reshape(want) if len(want) == 2 and want[1] != 1 else a.reshape(-1)
+
+
+class Backend:
+    """Common front: input checking by the manifest's signatures, and the closed loop."""
+
+    name = "abstract"
+
+    def __init__(self, manifest, configuration: str):
+        self.manifest = manifest
+        self.configuration = configuration
+        self.spec = manifest.config(configuration)
+        self.layout = manifest.layout(configuration)
+        self.p = self.spec["sizes"]["p"]
+        self.n_points = self.spec["sizes"]["N"]
+
+    # -- to be provided by each backend: callables on checked, natural-shape arrays --------
+    def _impl(self, fn: str) -> Callable[..., tuple]:
+        raise NotImplementedError
+
+    def _robot(self, fn: str) -> Callable[..., tuple]:
+        raise NotImplementedError
+
+    def call(self, fn: str, *args, **kwargs) -> tuple[np.ndarray, ...]:
+        """Call a public function by name with positional or named inputs."""
+        sig = self.spec["functions"].get(fn)
+        if sig is None:
+            raise BackendError(f"no generated function '{fn}'; allowed: "
+                               f"{', '.join(sorted(self.spec['functions']))}")
+        names = [i["name"] for i in sig["inputs"]]
+        if len(args) > len(names):
+            raise BackendError(f"{fn}: takes {len(names)} inputs ({', '.join(names)}), got {len(args)}")
+        values = dict(zip(names, args))
+        for k, v in kwargs.items():
+            if k not in names:
+                raise BackendError(f"{fn}: unknown input '{k}'; inputs are {', '.join(names)}")
+            if k in values:
+                raise BackendError(f"{fn}: input '{k}' given twice")
+            values[k] = v
+        missing = [n for n in names if n not in values]
+        if missing:
+            raise BackendError(f"{fn}: missing input(s) {', '.join(missing)}")
+        arrays = [as_input(fn, i["name"], values[i["name"]], tuple(i["shape"])) for i in sig["inputs"]]
+        return self._impl(fn)(*arrays)
+
+    def theta(self, A_bar, R_c, p_c, x_p) -> np.ndarray:
+        return self.call("theta", A_bar, R_c, p_c, x_p)[0]
+
+    def pixels(self, A_bar, R_c, p_c, x_p, R_r, x_r):
+        return self.call("pixels", A_bar, R_c, p_c, x_p, R_r, x_r)
+
+    def predict(self, R_r, x_r, Theta):
+        return self.call("predict", R_r, x_r, Theta)
+
+    def regressors(self, R_r, x_r, J_r, u, p, p_d, p_hat):
+        return self.call("regressors", R_r, x_r, J_r, u, p, p_d, p_hat)
+
+    def Pi(self, R_r, x_r, J_r, p, p_d, Theta) -> np.ndarray:
+        return self.call("Pi", R_r, x_r, J_r, p, p_d, Theta)[0]
+
+    def control(self, R_r, x_r, J_r, p, p_d, Theta_hat, k) -> np.ndarray:
+        return self.call("control", R_r, x_r, J_r, p, p_d, Theta_hat, k)[0]
+
+    def interaction(self, R_r, x_r, J_r, p, Theta) -> np.ndarray:
+        return self.call("interaction", R_r, x_r, J_r, p, Theta)[0]
+
+    def depth_regressor(self, R_r, x_r) -> np.ndarray:
+        return self.call("depth_regressor", R_r, x_r)[0]
+
+    def fkine(self, q, dh):
+        return self._robot("fkine")(np.asarray(q, float), dh)
+
+    def jacob0(self, q, dh) -> np.ndarray:
+        return self._robot("jacob0")(np.asarray(q, float), dh)[0]
+
+    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True):
+        from .closed_loop import PythonClosedLoop
+        return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt)

@@ -1,0 +1,90 @@
+"""The closed loop of the paper in numpy on top of a backend's functions (the CasADi and
+numpy routes). The C route runs the same algorithm in the generated kernel."""
+from __future__ import annotations
+
+import numpy as np
+
+from .base import ClosedLoopState
+
+
+def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):
+    """Θ̂̇ before projection (44), Γ̇ (49) and d(Γ⁻¹)/dt (48)."""
+    g = alpha * Wbar.T @ p_tilde + W3.T @ e
+    Y = Wbar @ Gamma
+    return Gamma @ g, -2.0 * Y.T @ Y, 2.0 * Wbar.T @ Wbar
+
+
+def project(Gamma, Zd, z_hat, eps, theta_dot) -> int:
+    """Γ-weighted projection keeping W2Θ̂2i ≥ ε (in place); returns how many acted."""
+    count = 0
+    for i in range(len(z_hat)):
+        if z_hat[i] > eps:
+            continue
+        a = Zd[i]
+        slope = a @ theta_dot
+        if slope >= 0.0:
+            continue
+        Ga = Gamma @ a
+        denom = a @ Ga
+        if denom <= 0.0:
+            continue
+        theta_dot -= (slope / denom) * Ga
+        count += 1
+    return count
+
+
+class PythonClosedLoop:
+    """q̇ = u, u = −kΠ̂ᵀe (27) saturated, projected (44), (48), (49)."""
+
+    def __init__(self, be, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True):
+        self.be = be
+        self.truth = (np.asarray(A_bar, float), np.asarray(R_c, float), np.asarray(p_c, float),
+                      np.asarray(x_p, float))
+        self.dh, self.p_d = dh, np.asarray(p_d, float)
+        self.k, self.alpha, self.eps, self.u_max = float(k), float(alpha), float(epsilon), float(u_max)
+        self.adapt = bool(adapt)
+        self.p = be.p
+
+    def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
+        G = np.asarray(Gamma0, float)
+        return ClosedLoopState.pack(q0, theta_hat0, G, np.linalg.inv(G))
+
+    def _rhs(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
+        be, p = self.be, self.p
+        st = ClosedLoopState(x, p)
+        R, xr = be.fkine(st.q, self.dh)
+        J = be.jacob0(st.q, self.dh)
+        pix, z = be.pixels(*self.truth, R, xr)
+        th = st.theta_hat
+        u = be.control(R, xr, J, pix, self.p_d, th, self.k)
+        p_hat, z_hat = be.predict(R, xr, th)
+        umax = np.max(np.abs(u))
+        scale = self.u_max / umax if self.u_max > 0 and umax > self.u_max else 1.0
+        u = u * scale
+        dx = np.zeros_like(x)
+        dx[:6] = u
+        n_proj = 0
+        if self.adapt:
+            W3, Wbar = be.regressors(R, xr, J, u, pix, self.p_d, p_hat)
+            e = pix - self.p_d
+            td, Gd, Gid = update_terms(st.Gamma, W3, Wbar, e, pix - p_hat, self.alpha)
+            n_proj = project(st.Gamma, be.depth_regressor(R, xr), z_hat, self.eps, td)
+            dx[6:6 + p] = td
+            dx[6 + p:6 + p + p * p] = Gd.ravel(order="F")
+            dx[6 + p + p * p:] = Gid.ravel(order="F")
+        info = {"u": u, "p": pix, "z": z, "p_hat": p_hat, "z_hat": z_hat, "e": pix - self.p_d,
+                "scale": scale, "proj_active": n_proj}
+        return dx, info
+
+    def evaluate(self, state: ClosedLoopState) -> dict:
+        return self._rhs(state.x)[1]
+
+    def step(self, state: ClosedLoopState, dt: float, method: str = "rk4"):
+        x = state.x
+        k1, info = self._rhs(x)
+        if method == "euler":
+            return ClosedLoopState(x + dt * k1, self.p), info
+        k2, _ = self._rhs(x + 0.5 * dt * k1)
+        k3, _ = self._rhs(x + 0.5 * dt * k2)
+        k4, _ = self._rhs(x + dt * k3)
+        return ClosedLoopState(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), self.p), info

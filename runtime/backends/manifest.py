@@ -1,0 +1,73 @@
+"""Reading generated/manifest.json and checking it against the files beside it."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from .base import BackendError
+
+GENERATED = Path(__file__).resolve().parent.parent.parent / "generated"
+
+
+def generated_dir() -> Path:
+    try:
+        import vsgen.generated as g
+        return Path(g.__file__).parent
+    except ImportError:  # pragma: no cover
+        return GENERATED
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The Θ index map: a name, a group and a point (1-based, None if common) per entry."""
+
+    names: list[str]
+    groups: list[str]
+    point: list[int | None]
+    theta1: list[list[int]]
+    theta2: list[list[int]]
+
+    @property
+    def p(self) -> int:
+        return len(self.names)
+
+
+@dataclass(frozen=True)
+class Manifest:
+    root: Path
+    data: dict
+
+    @property
+    def configurations(self) -> dict:
+        return self.data["configurations"]
+
+    def config(self, name: str) -> dict:
+        return self.configurations[name]
+
+    def layout(self, name: str) -> Layout:
+        c = self.config(name)
+        th = c["theta"]
+        return Layout([t["name"] for t in th], [t["group"] for t in th], [t["point"] for t in th],
+                      c["theta1"], c["theta2"])
+
+
+def load_manifest(root: Path | None = None) -> Manifest:
+    """The manifest, after checking that every file it names exists."""
+    root = root or generated_dir()
+    path = root / "manifest.json"
+    if not path.exists():
+        raise BackendError(f"{path} is missing: run `vsgen derive` to generate the functions")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise BackendError(f"{path} is not valid JSON ({exc}); regenerate with `vsgen derive`") from None
+    for name, c in data.get("configurations", {}).items():
+        for fn, spec in c["functions"].items():
+            if not (root / name / spec["file"]).exists():
+                raise BackendError(f"manifest names {name}/{spec['file']} for '{fn}', but the file is "
+                                   f"missing: the manifest does not match generated/; run `vsgen derive`")
+        for src in c["c_sources"] + c["c_headers"]:
+            if not (root / name / src).exists():
+                raise BackendError(f"manifest names {name}/{src}, but the file is missing; run `vsgen derive`")
+    return Manifest(root, data)

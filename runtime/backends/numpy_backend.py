@@ -1,0 +1,46 @@
+"""The plain-numpy route: the generated numpy module, numpy robot kinematics; no CasADi."""
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+
+from .. import kinematics
+from .base import Backend
+
+
+class NumpyBackend(Backend):
+    name = "numpy"
+
+    def __init__(self, manifest, configuration: str):
+        super().__init__(manifest, configuration)
+        path = manifest.root / configuration / "numpy_functions.py"
+        spec = importlib.util.spec_from_file_location(f"vsgen_generated_{configuration}_np", path)
+        self.mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(self.mod)
+
+    def _impl(self, fn: str):
+        m = self.mod
+        if fn == "theta":
+            return lambda *a: (m.theta(*a),)
+        if fn == "Pi":
+            return lambda R_r, x_r, J_r, p, p_d, Th: (m.Pi_nu(R_r, x_r, p, p_d, Th) @ J_r,)
+        if fn == "control":
+            def control(R_r, x_r, J_r, p, p_d, Th, k):
+                return (-k[0] * (m.Pi_nu(R_r, x_r, p, p_d, Th) @ J_r).T @ (p - p_d),)
+            return control
+        if fn == "interaction":
+            def interaction(R_r, x_r, J_r, p, Th):
+                G, depths = m.interaction_nu(R_r, x_r, p, Th)
+                return ((G / depths[:, None]) @ J_r,)
+            return interaction
+        if fn == "depth_regressor":
+            return lambda *a: (m.depth_regressor(*a),)
+        if fn == "core":
+            raise NotImplementedError("core is the C kernel's entry; use the parts on this route")
+        return getattr(m, fn)
+
+    def _robot(self, fn: str):
+        if fn == "fkine":
+            return lambda q, dh: kinematics.fkine(q, dh)
+        return lambda q, dh: (kinematics.jacob0(q, dh),)

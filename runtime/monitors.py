@@ -1,0 +1,309 @@
+"""Health monitors of a closed-loop run, and the rule that turns a run into its final status.
+
+Every detected event is logged with its time (and the point index where one applies) as
+``{"time": t, "kind": kind, "detail": text[, "point": i]}`` (points numbered from 1) and the
+counts go into the summary. What is watched, and the documented thresholds (:class:`Thresholds`):
+
+Before the run (:meth:`HealthMonitor.pre_run`, events at t = 0)
+  * ``gain_above_stability_limit``: the fastest mode of the error dynamics linearised at t = 0,
+    ``k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt`` (true depths Z; for IBVS ``λ·max|eig(L L̂⁺)|·dt``), exceeds the
+    integrator's stability limit on the negative real axis (RK4 2.785, Euler 2).
+  * ``alpha_below_max_depth``: α < max_i z_i(0) (NOTES erratum 7: the Lyapunov step needs
+    α ≥ max z).
+  * ``predicted_depth_below_epsilon`` (some ẑ_i(0) < ε), ``sign_flip`` (sign-branch guard).
+
+Every sample (:meth:`HealthMonitor.sample`; the first four stop the run, in this order)
+  * ``diverged``: a non-finite state/output, RMS error > ``diverge_factor`` × its initial value
+    (or × ``tol_px`` if that is larger),
+    or a pixel coordinate beyond ``pixel_limit`` in magnitude.
+  * ``depth_lost``: a true depth z_i ≤ 0 (point index).
+  * ``fov_exit``: a true feature point outside [0, width] × [0, height] (point index).
+  * ``stalled`` (does not stop): |u|∞ < ``stall_u`` continuously for more than ``stall_time``
+    while the RMS error is above ``tol_px``.
+  * ``v_increase``: V(t+dt) > V(t) + ``v_rel``·|V(t)| (counted; first time and largest relative
+    increase reported). Not applied to the IBVS baselines, which have no V.
+  * ``projection`` (edge-triggered; active steps counted) and ``sign_flip``.
+
+Every ``check_period`` seconds (:meth:`HealthMonitor.periodic`)
+  * ``alpha_below_depth``: a true depth exceeds α (once).
+  * ``J_r_near_singular``: σ_min(J_r) < ``sigma_J`` (PUMA wrist/elbow singularities).
+  * ``Pi_hat_ill_conditioned``: σ_min(Π̂)/σ_max(Π̂) < ``sigma_Pi_rel`` (Π̂ 2N×6 loses rank: the
+    transpose law then has a direction it cannot correct). For IBVS the same test on L̂.
+  Both are edge-triggered (an event when the condition starts); the minima are in the summary.
+
+Final status (:func:`final_status`), with ``rms_final`` the RMS pixel error per point
+``sqrt(Σ_i |e_i|² / N)`` at the last sample:
+  ``interrupted`` (user stop), then a stopping monitor (``diverged``, ``depth_lost``,
+  ``fov_exit``), else ``converged`` if rms_final ≤ 0.5 px, ``ok`` if 0.5 < rms_final < 1 px,
+  ``stalled`` if rms_final ≥ 1 px and a stall was detected, else ``not_converged``.
+  Only ``converged`` and ``ok`` are successes (:data:`SUCCESS`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Thresholds", "HealthMonitor", "final_status", "STATUSES", "SUCCESS", "STOPPING",
+           "STABILITY_LIMIT", "CONVERGED_PX", "OK_PX"]
+
+STATUSES = ("converged", "ok", "stalled", "diverged", "fov_exit", "depth_lost", "not_converged",
+            "interrupted")
+SUCCESS = ("converged", "ok")
+STOPPING = ("diverged", "depth_lost", "fov_exit")
+# |R(z)| <= 1 on the negative real axis: RK4 up to z = -2.785, explicit Euler up to z = -2.
+STABILITY_LIMIT = {"rk4": 2.785, "euler": 2.0}
+CONVERGED_PX = 0.5
+OK_PX = 1.0
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Monitor thresholds (units: px, rad/s, s; see the module docstring)."""
+    tol_px: float = 1.0            # RMS error above which a tiny |u| is a stall
+    stall_u: float = 1e-4          # |u|inf below this (rad/s) counts as "not moving"
+    stall_time: float = 0.5        # s of continuous "not moving" before a stall is declared
+    diverge_factor: float = 10.0   # RMS error above this multiple of its initial value
+    pixel_limit: float = 1e4       # |pixel coordinate| beyond this is divergence
+    v_rel: float = 1e-9            # relative increase of V in one step that is counted
+    sigma_J: float = 1e-3          # σmin(J_r) below this: near a kinematic singularity
+    sigma_Pi_rel: float = 1e-4     # σmin/σmax of Π̂ (or L̂) below this: rank loss
+    check_period: float = 0.01     # s between the σ checks
+    max_events_per_kind: int = 20  # further events of a kind are counted, not listed
+
+
+def final_status(rms_final: float, stop: str | None, stalled: bool,
+                 interrupted: bool = False) -> str:
+    """The run's status from its last RMS error and what the monitors saw (module docstring)."""
+    if interrupted:
+        return "interrupted"
+    if stop is not None:
+        return stop
+    if not math.isfinite(rms_final):
+        return "diverged"
+    if rms_final <= CONVERGED_PX:
+        return "converged"
+    if rms_final < OK_PX:
+        return "ok"
+    return "stalled" if stalled else "not_converged"
+
+
+class HealthMonitor:
+    """Watches one run; :meth:`sample` returns a stopping status or None."""
+
+    def __init__(self, *, width: float, height: float, n_points: int, dt: float,
+                 thresholds: Thresholds | None = None, watch_v: bool = True) -> None:
+        self.th = thresholds or Thresholds()
+        self.W, self.H, self.N, self.dt = float(width), float(height), int(n_points), float(dt)
+        self.watch_v = watch_v
+        self.events: list[dict[str, Any]] = []
+        self._kind_counts: dict[str, int] = {}
+        self._inv_hi = 1.0 / np.tile([self.W, self.H], self.N)
+        self.rms0: float | None = None
+        self.stop: str | None = None
+        # stall
+        self._still_since: float | None = None
+        self.stalled = False
+        self.stall_time: float | None = None
+        # V
+        self._V_prev: float | None = None
+        self.v_increases = 0
+        self.v_first_increase: float | None = None
+        self.v_max_rel_increase = 0.0
+        # projection and sign guard
+        self.projection_steps = 0
+        self._proj_prev = False
+        self.sign_flips = 0
+        # depths against alpha
+        self.alpha: float | None = None
+        self._alpha_warned = False
+        # periodic
+        self.period_steps = max(1, int(round(self.th.check_period / self.dt)))
+        self.sigma_min_J = math.inf
+        self.sigma_rel_Pi = math.inf
+        self._J_low = False
+        self._Pi_low = False
+        self.stability_number: float | None = None
+
+    # ------------------------------------------------------------ events
+    def event(self, t: float, kind: str, detail: str, point: int | None = None,
+              **extra: Any) -> None:
+        """Log an event (listed up to ``max_events_per_kind`` a kind, always counted)."""
+        n = self._kind_counts.get(kind, 0) + 1
+        self._kind_counts[kind] = n
+        if n > self.th.max_events_per_kind:
+            return
+        ev: dict[str, Any] = {"time": float(t), "kind": kind, "detail": detail}
+        if point is not None:
+            ev["point"] = int(point)
+        ev.update(extra)
+        self.events.append(ev)
+
+    @property
+    def event_counts(self) -> dict[str, int]:
+        """How many times each kind of event happened (including unlisted ones)."""
+        return dict(self._kind_counts)
+
+    # ------------------------------------------------------------ before the run
+    def pre_run(self, *, method: str, stability_number: float, what: str, alpha: float | None,
+                z0: np.ndarray, z_hat0: np.ndarray | None, epsilon: float | None) -> None:
+        """Warnings before the run (events at t = 0); see the module docstring."""
+        self.stability_number = float(stability_number)
+        limit = STABILITY_LIMIT[method]
+        if not self.stability_number <= limit:
+            self.event(0.0, "gain_above_stability_limit",
+                       f"{what} = {self.stability_number:.3g} exceeds the {method} stability "
+                       f"limit {limit} at t = 0: expect divergence (lower the gain or dt)",
+                       value=self.stability_number, limit=limit)
+        self.alpha = alpha
+        zmax = float(np.max(z0))
+        if alpha is not None and alpha < zmax:
+            self._alpha_warned = True
+            self.event(0.0, "alpha_below_max_depth",
+                       f"alpha = {alpha:.4g} < max true depth {zmax:.4g} m: the Lyapunov step "
+                       "needs alpha >= max z_i (NOTES erratum 7); V may increase or the run stall",
+                       point=int(np.argmax(z0)) + 1)
+        if z_hat0 is not None and epsilon is not None:
+            for i in np.flatnonzero(np.asarray(z_hat0) < epsilon):
+                self.event(0.0, "predicted_depth_below_epsilon",
+                           f"predicted depth of point {i + 1} at t = 0 is {z_hat0[i]:.4g} m "
+                           f"< epsilon = {epsilon:g} m (the projection will act)", point=i + 1)
+
+    # ------------------------------------------------------------ every sample
+    def sample(self, t: float, p: np.ndarray, z: np.ndarray, rms: float, u_inf: float,
+               V: float | None = None, finite: bool = True, proj_active: int = 0) -> str | None:
+        """Check one logged sample; returns "diverged" / "depth_lost" / "fov_exit" to stop.
+
+        Kept to a handful of numpy calls: it runs at every step of the integration.
+        """
+        th = self.th
+        if self.rms0 is None:
+            self.rms0 = rms
+        # divergence
+        if not (finite and math.isfinite(rms) and math.isfinite(u_inf)
+                and (V is None or math.isfinite(V))):
+            return self._stop(t, "diverged", "non-finite state or output")
+        if rms > th.diverge_factor * max(self.rms0, th.tol_px):
+            return self._stop(t, "diverged", f"RMS error {rms:.4g} px grew above "
+                              f"{th.diverge_factor:g} x its initial {self.rms0:.4g} px")
+        # depth and field of view (pixels scaled so that the image is [0, 1]^2N)
+        ps = p * self._inv_hi
+        if ps.min() < 0.0 or ps.max() > 1.0:
+            pmax = float(np.max(np.abs(p)))
+            if pmax > th.pixel_limit:
+                return self._stop(t, "diverged", f"a pixel coordinate reached {pmax:.3g} "
+                                  f"(limit {th.pixel_limit:g})")
+            if float(z.min()) <= 0.0:
+                return self._depth_lost(t, z)
+            out = (ps < 0.0) | (ps > 1.0)
+            i = int(np.argmax(out)) // 2
+            return self._stop(t, "fov_exit", f"point {i + 1} left the {self.W:g}x{self.H:g} "
+                              f"image at (u, v) = ({p[2 * i]:.1f}, {p[2 * i + 1]:.1f})",
+                              point=i + 1)
+        if float(z.min()) <= 0.0:
+            return self._depth_lost(t, z)
+        # stall
+        if u_inf < th.stall_u and rms > th.tol_px:
+            if self._still_since is None:
+                self._still_since = t
+            elif not self.stalled and t - self._still_since > th.stall_time:
+                self.stalled = True
+                self.stall_time = t
+                self.event(t, "stalled", f"|u|inf = {u_inf:.3g} rad/s < {th.stall_u:g} for more "
+                           f"than {th.stall_time:g} s with RMS error {rms:.4g} px > "
+                           f"{th.tol_px:g} px (false equilibrium)")
+        else:
+            self._still_since = None
+        # V
+        if self.watch_v and V is not None:
+            Vp = self._V_prev
+            if Vp is not None and V - Vp > th.v_rel * abs(Vp):
+                rel = (V - Vp) / abs(Vp) if Vp != 0 else math.inf
+                self.v_increases += 1
+                self.v_max_rel_increase = max(self.v_max_rel_increase, rel)
+                if self.v_first_increase is None:
+                    self.v_first_increase = t
+                self.event(t, "v_increase", f"V rose by {rel:.3g} (relative) in one step")
+            self._V_prev = V
+        # projection
+        if proj_active > 0:
+            self.projection_steps += 1
+            if not self._proj_prev:
+                self.event(t, "projection", f"depth projection active on {proj_active} "
+                           "constraint(s)", constraints=int(proj_active))
+            self._proj_prev = True
+        else:
+            self._proj_prev = False
+        return None
+
+    def _depth_lost(self, t: float, z: np.ndarray) -> str:
+        i = int(np.argmin(z))
+        return self._stop(t, "depth_lost", f"true depth of point {i + 1} is {z[i]:.4g} m "
+                          "(behind the camera)", point=i + 1)
+
+    def reset_v(self) -> None:
+        """Forget the previous V (after a deliberate jump such as a sign flip)."""
+        self._V_prev = None
+
+    def sign_flip(self, t: float, detail: str) -> None:
+        """Record a sign-branch flip Θ̂ → −Θ̂."""
+        self.sign_flips += 1
+        self.reset_v()
+        self.event(t, "sign_flip", detail)
+
+    def _stop(self, t: float, status: str, detail: str, point: int | None = None) -> str:
+        self.stop = status
+        self.event(t, status, detail, point=point)
+        return status
+
+    # ------------------------------------------------------------ periodic
+    def periodic(self, t: float, J_r: np.ndarray | None, Pi: np.ndarray | None,
+                 what: str = "Pi_hat", z: np.ndarray | None = None) -> None:
+        """σ_min checks of J_r and of Π̂ (or L̂), and true depths against α; call every
+        ``period_steps`` samples."""
+        th = self.th
+        if z is not None and self.alpha is not None and not self._alpha_warned:
+            zmax = float(np.max(z))
+            if zmax > self.alpha:
+                self._alpha_warned = True
+                self.event(t, "alpha_below_depth", f"true depth {zmax:.4g} m exceeds alpha = "
+                           f"{self.alpha:.4g} (NOTES erratum 7)", point=int(np.argmax(z)) + 1)
+        if J_r is not None:
+            s = np.linalg.svd(J_r, compute_uv=False)
+            smin = float(s[-1]) if np.all(np.isfinite(s)) else math.nan
+            self.sigma_min_J = min(self.sigma_min_J, smin) if math.isfinite(smin) else smin
+            low = not smin >= th.sigma_J
+            if low and not self._J_low:
+                self.event(t, "J_r_near_singular", f"sigma_min(J_r) = {smin:.3g} < "
+                           f"{th.sigma_J:g} (kinematic singularity)", value=smin)
+            self._J_low = low
+        if Pi is not None:
+            s = np.linalg.svd(Pi, compute_uv=False)
+            rel = float(s[-1] / s[0]) if s[0] > 0 and np.all(np.isfinite(s)) else 0.0
+            self.sigma_rel_Pi = min(self.sigma_rel_Pi, rel)
+            low = rel < th.sigma_Pi_rel
+            if low and not self._Pi_low:
+                self.event(t, f"{what}_ill_conditioned", f"sigma_min/sigma_max of {what} = "
+                           f"{rel:.3g} < {th.sigma_Pi_rel:g}", value=rel)
+            self._Pi_low = low
+
+    # ------------------------------------------------------------ summary
+    def summary(self) -> dict[str, Any]:
+        """Monitor fields of the run summary."""
+        def fin(x: float) -> float | None:
+            return None if x is None or not math.isfinite(x) else float(x)
+        return {
+            "projection_steps": self.projection_steps,
+            "sign_flips": self.sign_flips,
+            "v_increases": self.v_increases if self.watch_v else None,
+            "v_first_increase": self.v_first_increase,
+            "v_max_rel_increase": self.v_max_rel_increase if self.watch_v else None,
+            "stall_time": self.stall_time,
+            "sigma_min_J": fin(self.sigma_min_J),
+            "sigma_rel_min_Pi": fin(self.sigma_rel_Pi),
+            "stability_number": self.stability_number,
+            "event_counts": self.event_counts,
+            "thresholds": asdict(self.th),
+        }

@@ -1,0 +1,578 @@
+"""Closed-loop simulation of a scenario on a generated backend (numpy + the backend only).
+
+:func:`simulate` runs one scenario with one controller and returns a :class:`SimResult`: the
+logged trajectory (numpy arrays, one row a sample at t = 0, dt, 2 dt, ...), a summary dict and
+the list of monitor events (:mod:`vsgen.runtime.monitors`). The work is split so that a caller
+can validate everything before anything runs: ``Simulation(...)`` loads the backend and builds
+the initial condition (raising :class:`~vsgen.runtime.scenario.ScenarioError` on bad input),
+``Simulation.run()`` integrates.
+
+Controllers (``controller`` overrides ``scenario.controller.law``):
+
+* ``"adaptive"``: u = −kΠ̂ᵀe (27), Θ̂̇ = Proj{αΓW̄ᵀp̃ + ΓW3ᵀe} (44), Γ by (48)/(49), all inside
+  the backend's ``closed_loop``; ``"transpose_frozen"``: the same with Θ̂ and Γ frozen.
+* ``"ibvs_true"`` / ``"ibvs_wrong"``: classic IBVS u = −λ L⁺ e = −λ J_r⁺ L_img⁺ e with the
+  joint-space image Jacobian L of the true Θ or of Θ̂(0); λ = ``controller.ibvs_gain``; q̇ = u is
+  integrated here with the same fixed-step method. These have no Lyapunov function: ``V`` is NaN.
+
+Initial condition and gains:
+
+* Θ = ``be.theta`` of the true camera and points; Θ̂(0) of the estimate. Sign-branch guard
+  (``controller.sign_guard``): when every predicted depth is negative, Θ̂ → −Θ̂ (an event), at
+  t = 0 and during the run (NOTES erratum 9).
+* α: the given number, or ``"auto"`` = 1 + max_i z_i(0)²/ε, i.e. eq. (45)-(47) with the bound ρ_i
+  taken as the true depth at t = 0 (known in simulation) and ε̄ = ε; a documented, conservative
+  choice (erratum 7: the Lyapunov step only needs α ≥ max z_i). A warning event if α < max z_i(0).
+* Γ(0): ``gamma0 = γ`` gives γI. ``"group"`` (NOTES §4): entries grouped by
+  ``be.layout.groups`` (row u/v/z × rotation/translation/constant); Γ0_jj = c·rms_g(Θ̂(0))², the
+  group's RMS of Θ̂(0) squared (a group of zeros takes the RMS of all of Θ̂(0)), so that large
+  entries get large gains and the rule is invariant to the scale of Θ̂; the factor c makes
+  λmax(α D⁻¹ W̄ Γ0 W̄ᵀ)·dt = ``gamma0_target`` at t = 0, with W̄ at the start and D the diagonal of
+  predicted depths ẑ (row r divided by ẑ of its point, ẑ floored at ε), computed as the largest
+  eigenvalue of the similar symmetric matrix D^-½ W̄ Γ0 W̄ᵀ D^-½.
+
+Logged per sample (keys of ``SimResult.trajectory``): ``t``, ``q``, ``u`` (applied q̇ after
+saturation), ``p``, ``e`` = p − p_d, ``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
+½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (Θ̃ = Θ − Θ̂ with the TRUE Θ, Γ⁻¹ of the state), ``scale`` (saturation factor),
+``proj_active``, ``rms`` (RMS pixel error per point sqrt(Σ_i|e_i|²/N)), ``pred_rms`` (same of
+p − p̂). Sample n is the state at t = n·dt and the outputs evaluated there; the run covers
+round(T/dt) steps and stops early when a monitor says so (everything up to it is kept).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import scenario as sc
+from .monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
+from .scenario import LAWS, Scenario, ScenarioError
+
+__all__ = ["simulate", "Simulation", "SimResult", "BACKENDS", "RMS_TIMES", "group_gamma0",
+           "auto_alpha", "saturate", "rms_per_point", "TRAJECTORY_KEYS"]
+
+BACKENDS = ("c", "casadi", "numpy")
+RMS_TIMES = (0.5, 1.0, 2.0, 5.0, 10.0)
+TRAJECTORY_KEYS = ("t", "q", "u", "p", "e", "p_hat", "z", "z_hat", "theta_hat", "V", "scale",
+                   "proj_active", "rms", "pred_rms")
+
+
+class _StopEvent(Protocol):
+    def is_set(self) -> bool: ...
+
+
+@dataclass
+class SimResult:
+    """One run: trajectory arrays, summary dict (see :func:`simulate`) and monitor events."""
+    trajectory: dict[str, NDArray[Any]]
+    summary: dict[str, Any]
+    events: list[dict[str, Any]]
+    scenario: Scenario
+    law: str
+    backend: str
+    final_state: Any = field(default=None, repr=False)
+
+    @property
+    def status(self) -> str:
+        """Final status (``converged``, ``ok``, ``stalled``, ``diverged``, ...)."""
+        return str(self.summary["status"])
+
+    @property
+    def success(self) -> bool:
+        """True only for ``converged`` and ``ok``."""
+        return self.status in SUCCESS
+
+
+# ---------------------------------------------------------------- small helpers
+def rms_per_point(e: NDArray[np.float64]) -> NDArray[np.float64] | float:
+    """RMS pixel error per point sqrt(Σ_i |e_i|² / N) of e (2N,) or of each row of e (T, 2N)."""
+    e = np.asarray(e, dtype=float)
+    n = e.shape[-1] // 2
+    r = np.sqrt(np.sum(e * e, axis=-1) / n)
+    return float(r) if r.ndim == 0 else r
+
+
+def saturate(u: NDArray[np.float64], u_max: float) -> tuple[NDArray[np.float64], float]:
+    """Uniform scaling so that |u|∞ ≤ u_max (u_max = 0: no limit); returns (u, factor ≤ 1)."""
+    if u_max <= 0:
+        return u, 1.0
+    m = float(np.max(np.abs(u)))
+    if m > u_max:
+        s = u_max / m
+        return u * s, s
+    return u, 1.0
+
+
+def auto_alpha(z0: NDArray[np.float64], epsilon: float) -> float:
+    """α = 1 + max_i z_i(0)²/ε: eq. (45)-(47) with ρ_i = z_i(0), ε̄ = ε (conservative)."""
+    return 1.0 + float(np.max(z0)) ** 2 / epsilon
+
+
+def group_gamma0(theta_hat0: NDArray[np.float64], groups: list[str], Wbar: NDArray[np.float64],
+                 z_hat: NDArray[np.float64], alpha: float, dt: float, target: float,
+                 epsilon: float) -> tuple[NDArray[np.float64], float, float]:
+    """Diagonal of the group-scaled Γ(0) (module docstring), the factor c, and λ for c = 1."""
+    th = np.asarray(theta_hat0, dtype=float)
+    g = np.asarray(groups)
+    if g.shape != th.shape:
+        raise ValueError(f"layout.groups has {g.size} entries, Θ̂ has {th.size}")
+    overall = float(np.sqrt(np.mean(th * th)))
+    d = np.empty_like(th)
+    for name in np.unique(g):
+        idx = g == name
+        r = float(np.sqrt(np.mean(th[idx] ** 2)))
+        d[idx] = (r if r > 0 else (overall if overall > 0 else 1.0)) ** 2
+    zr = np.repeat(np.maximum(np.asarray(z_hat, dtype=float), epsilon), 2)
+    S = (Wbar * d) @ Wbar.T
+    w = 1.0 / np.sqrt(zr)
+    S = S * w[:, None] * w[None, :]
+    lam = alpha * float(np.max(np.linalg.eigvalsh(0.5 * (S + S.T))))
+    if not lam > 0 or not math.isfinite(lam):
+        raise ScenarioError("controller.gamma0", "the group rule needs a nonzero regressor W̄ at "
+                            f"t = 0 (λmax = {lam!r})")
+    c = target / (lam * dt)
+    return c * d, c, lam
+
+
+def _lam_max_sym(A: NDArray[np.float64], zrows: NDArray[np.float64]) -> float:
+    """λmax(Z⁻¹ A Aᵀ) via the similar symmetric Z^-½ A Aᵀ Z^-½ (zrows > 0)."""
+    w = 1.0 / np.sqrt(zrows)
+    B = A * w[:, None]
+    return float(np.max(np.linalg.eigvalsh(B @ B.T)))
+
+
+def _with_theta(state: Any, theta: NDArray[np.float64]) -> Any:
+    """A copy of ``state`` with Θ̂ replaced (states expose Θ̂ as a view or as a field)."""
+    s = state.copy()
+    view = s.theta_hat
+    if isinstance(view, np.ndarray) and view.flags.writeable:
+        view[...] = theta
+        if np.array_equal(s.theta_hat, theta):
+            return s
+    try:
+        s.theta_hat = np.array(theta, dtype=float)
+    except AttributeError:
+        s = dataclasses.replace(s, theta_hat=np.array(theta, dtype=float))
+    return s
+
+
+def _fin(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _first_below(t: NDArray[np.float64], r: NDArray[np.float64], level: float) -> float | None:
+    idx = np.flatnonzero(r < level)
+    return float(t[idx[0]]) if idx.size else None
+
+
+# ---------------------------------------------------------------- the simulation
+class Simulation:
+    """A prepared run: backend loaded, Θ, Θ̂(0), α, Γ(0) built and pre-run checks done.
+
+    ``backend`` is a name ("c", "casadi", "numpy") or an already loaded backend object.
+    Raises ScenarioError (field named) on bad input, before anything is integrated.
+    """
+
+    def __init__(self, scenario: Scenario | str | os.PathLike[str], backend: Any = "c",
+                 controller: str | None = None, thresholds: Thresholds | None = None) -> None:
+        s = scenario if isinstance(scenario, Scenario) else sc.load(scenario)
+        law = s.controller.law if controller is None else controller
+        if law not in LAWS:
+            raise ScenarioError("controller.law", f"must be one of {', '.join(map(repr, LAWS))}, "
+                                                  f"got {law!r}")
+        if isinstance(backend, str):
+            if backend not in BACKENDS:
+                raise ScenarioError("backend", f"must be one of {', '.join(map(repr, BACKENDS))}, "
+                                               f"got {backend!r}")
+            from .backends import load_backend  # noqa: PLC0415 (lazy: compiled on demand)
+            be = load_backend(s.configuration, backend=backend)
+        else:
+            be = backend
+        if getattr(be, "configuration", s.configuration) != s.configuration:
+            raise ScenarioError("configuration", f"backend is for {be.configuration!r}, the "
+                                                 f"scenario is {s.configuration!r}")
+        if int(be.n_points) != s.n_points:
+            raise ScenarioError("points.x_p", f"the generated code is for {be.n_points} points, "
+                                              f"the scenario has {s.n_points}")
+        self.scenario, self.law, self.be = s, law, be
+        self.backend_name = str(getattr(be, "name", backend))
+        ctl, integ = s.controller, s.integrator
+        self.dt, self.method = float(integ.dt), integ.method
+        self.n_steps = max(1, int(round(integ.T / self.dt)))
+        self.monitor = HealthMonitor(width=s.width, height=s.height, n_points=s.n_points,
+                                     dt=self.dt, thresholds=thresholds,
+                                     watch_v=law in ("adaptive", "transpose_frozen"))
+        mon = self.monitor
+        self.theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), dtype=float)
+        th0 = np.asarray(be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat), dtype=float)
+        R_r, x_r = be.fkine(s.q0, s.dh)
+        J = be.jacob0(s.q0, s.dh)
+        p0, z0 = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)
+        _, zh0 = be.predict(R_r, x_r, th0)
+        self.sign_flipped_at_start = False
+        if ctl.sign_guard and np.all(zh0 < 0):
+            th0 = -th0
+            _, zh0 = be.predict(R_r, x_r, th0)
+            self.sign_flipped_at_start = True
+            mon.sign_flip(0.0, "all predicted depths negative at t = 0: Θ̂(0) → −Θ̂(0) "
+                               "(sign-branch guard)")
+        elif np.all(zh0 < 0):
+            mon.event(0.0, "wrong_sign_branch", "all predicted depths are negative at t = 0 and "
+                      "sign_guard is off: expect divergence (NOTES erratum 9)")
+        self.theta_hat0 = th0
+        self.z0, self.z_hat0 = np.asarray(z0, float), np.asarray(zh0, float)
+        self.alpha: float | None = None
+        self.gamma0_diag: NDArray[np.float64] | None = None
+        self.gamma0_scale: float | None = None
+        p_d = s.p_d
+        zrows = np.repeat(self.z0, 2)
+        if law in ("adaptive", "transpose_frozen"):
+            self.alpha = auto_alpha(self.z0, ctl.epsilon) if ctl.alpha == "auto" \
+                else float(ctl.alpha)
+            if ctl.gamma0 == "group":
+                p_hat0, _ = be.predict(R_r, x_r, th0)
+                _, Wbar = be.regressors(R_r, x_r, J, np.zeros(J.shape[1]), p0, p_d, p_hat0)
+                self.gamma0_diag, self.gamma0_scale, _ = group_gamma0(
+                    th0, list(be.layout.groups), np.asarray(Wbar, float), zh0, self.alpha,
+                    self.dt, ctl.gamma0_target, ctl.epsilon)
+            else:
+                self.gamma0_diag = np.full(th0.size, float(ctl.gamma0))
+                self.gamma0_scale = float(ctl.gamma0)
+            Pi = np.asarray(be.Pi(R_r, x_r, J, p0, p_d, th0), float)
+            stab = ctl.k * _lam_max_sym(Pi, zrows) * self.dt
+            what = "k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt"
+            self.stability_goal = self._goal_stability(th0)
+        else:
+            th_used = self.theta if law == "ibvs_true" else th0
+            L = np.asarray(be.interaction(R_r, x_r, J, p0, self.theta), float)
+            Lh = np.asarray(be.interaction(R_r, x_r, J, p0, th_used), float)
+            ev = np.linalg.eigvals(L @ np.linalg.pinv(Lh))
+            stab = ctl.ibvs_gain * float(np.max(np.abs(ev))) * self.dt
+            what = "λ·max|eig(L L̂⁺)|·dt"
+            self.stability_goal = None
+        mon.pre_run(method=self.method, stability_number=stab, what=what, alpha=self.alpha,
+                    z0=self.z0, z_hat0=self.z_hat0 if law == "adaptive" else None,
+                    epsilon=ctl.epsilon if law == "adaptive" else None)
+
+    def _goal_stability(self, th: NDArray[np.float64]) -> float | None:
+        """k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt at the goal pose (e = 0) with Θ̂(0), if q_d is known."""
+        s, be = self.scenario, self.be
+        if s.q_d is None:
+            return None
+        R_r, x_r = be.fkine(s.q_d, s.dh)
+        J = be.jacob0(s.q_d, s.dh)
+        p, z = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)
+        Pi = np.asarray(be.Pi(R_r, x_r, J, p, s.p_d, th), float)
+        return s.controller.k * _lam_max_sym(Pi, np.repeat(np.asarray(z, float), 2)) * self.dt
+
+    # ------------------------------------------------------------ run
+    def run(self, progress: bool = False, stop_event: _StopEvent | None = None,
+            interruptible: bool = True) -> SimResult:
+        """Integrate; Ctrl-C (if ``interruptible``) or ``stop_event`` stop with status
+        ``interrupted`` and everything logged so far."""
+        s, be, mon = self.scenario, self.be, self.monitor
+        N, P, n = s.n_points, self.theta.size, self.n_steps
+        rows = n + 1
+        log = {
+            "t": np.zeros(rows), "q": np.zeros((rows, 6)), "u": np.zeros((rows, 6)),
+            "p": np.zeros((rows, 2 * N)), "e": np.zeros((rows, 2 * N)),
+            "p_hat": np.zeros((rows, 2 * N)), "z": np.zeros((rows, N)),
+            "z_hat": np.zeros((rows, N)), "theta_hat": np.zeros((rows, P)),
+            "V": np.full(rows, np.nan), "scale": np.ones(rows),
+            "proj_active": np.zeros(rows, dtype=np.int64),
+        }
+        bar = None
+        if progress:
+            from tqdm import tqdm  # noqa: PLC0415
+            bar = tqdm(total=n, unit="step", desc=f"{s.name} {self.law}", dynamic_ncols=True,
+                       mininterval=0.25, leave=False)
+        done = [0]
+        interrupted = False
+        t0 = time.perf_counter()
+        final_state = None
+        try:
+            step = self._run_adaptive if self.law in ("adaptive", "transpose_frozen") \
+                else self._run_ibvs
+            final_state, interrupted = step(log, done, bar, stop_event)
+        except KeyboardInterrupt:
+            if not interruptible:
+                raise
+            interrupted = True
+        finally:
+            if bar is not None:
+                bar.close()
+        wall = time.perf_counter() - t0
+        m = done[0]
+        traj = {k: v[:m].copy() for k, v in log.items()}
+        traj["rms"] = rms_per_point(traj["e"]) if m else np.zeros(0)
+        traj["pred_rms"] = rms_per_point(traj["p"] - traj["p_hat"]) if m else np.zeros(0)
+        summary = self._summary(traj, interrupted, wall)
+        return SimResult(trajectory=traj, summary=summary, events=list(mon.events), scenario=s,
+                         law=self.law, backend=self.backend_name, final_state=final_state)
+
+    def _record(self, log: dict[str, NDArray[Any]], i: int, t: float, q: NDArray[np.float64],
+                info: dict[str, Any], theta_hat: NDArray[np.float64], V: float) -> None:
+        log["t"][i] = t
+        log["q"][i] = q
+        log["u"][i] = info["u"]
+        log["p"][i] = info["p"]
+        log["e"][i] = info["e"]
+        log["p_hat"][i] = info["p_hat"]
+        log["z"][i] = info["z"]
+        log["z_hat"][i] = info["z_hat"]
+        log["theta_hat"][i] = theta_hat
+        log["V"][i] = V
+        log["scale"][i] = info.get("scale", 1.0)
+        log["proj_active"][i] = info.get("proj_active", 0)
+
+    def _check(self, i: int, t: float, q: NDArray[np.float64], info: dict[str, Any],
+               theta_hat: NDArray[np.float64], V: float | None, extra_finite: bool = True) -> str | None:
+        e = info["e"]
+        rms = math.sqrt(float(e @ e) / self.scenario.n_points)
+        u = info["u"]
+        u_inf = float(np.max(np.abs(u)))
+        finite = extra_finite and math.isfinite(float(q.sum())) and \
+            math.isfinite(float(theta_hat.sum()))
+        return self.monitor.sample(t, info["p"], info["z"], rms, u_inf, V, finite,
+                                   int(info.get("proj_active", 0)))
+
+    def _periodic(self, t: float, q: NDArray[np.float64], p: NDArray[np.float64],
+                  theta_hat: NDArray[np.float64], z: NDArray[np.float64], ibvs: bool) -> None:
+        s, be = self.scenario, self.be
+        with np.errstate(all="ignore"):
+            R_r, x_r = be.fkine(q, s.dh)
+            J = np.asarray(be.jacob0(q, s.dh), float)
+            if not (np.all(np.isfinite(J)) and np.all(np.isfinite(p))):
+                return
+            if ibvs:
+                M = np.asarray(be.interaction(R_r, x_r, J, p, theta_hat), float)
+                what = "L_hat"
+            else:
+                M = np.asarray(be.Pi(R_r, x_r, J, p, s.p_d, theta_hat), float)
+                what = "Pi_hat"
+            if not np.all(np.isfinite(M)):
+                return
+            self.monitor.periodic(t, J, M, what, z)
+
+    def _tick(self, bar: Any, i: int, rms: float) -> None:
+        """Advance the progress bar to sample i (called every period)."""
+        bar.update(i - bar.n)
+        bar.set_postfix_str(f"rms {rms:.3g} px", refresh=False)
+
+    def _run_adaptive(self, log: dict[str, NDArray[Any]], done: list[int], bar: Any,
+                      stop_event: _StopEvent | None) -> tuple[Any, bool]:
+        s, be, mon = self.scenario, self.be, self.monitor
+        ctl = s.controller
+        loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, self.alpha,
+                              ctl.epsilon, ctl.u_max, adapt=(self.law == "adaptive"))
+        state = loop.initial_state(np.array(s.q0, dtype=float), self.theta_hat0.copy(),
+                                   np.diag(self.gamma0_diag))
+        theta = self.theta
+        dt, method, n, N = self.dt, self.method, self.n_steps, s.n_points
+        period = mon.period_steps
+        guard = ctl.sign_guard
+        L_t, L_q, L_u, L_p, L_e = log["t"], log["q"], log["u"], log["p"], log["e"]
+        L_ph, L_z, L_zh, L_th = log["p_hat"], log["z"], log["z_hat"], log["theta_hat"]
+        L_V, L_s, L_pa = log["V"], log["scale"], log["proj_active"]
+        sample = mon.sample
+        isfinite, sqrt = math.isfinite, math.sqrt
+        with np.errstate(all="ignore"):
+            for i in range(n + 1):
+                if stop_event is not None and stop_event.is_set():
+                    return state, True
+                t = i * dt
+                if i < n:
+                    new_state, info = loop.step(state, dt, method=method)
+                else:
+                    new_state, info = state, loop.evaluate(state)
+                if guard and info["z_hat"].max() < 0.0:
+                    state = _with_theta(state, -state.theta_hat)
+                    mon.sign_flip(t, "all predicted depths negative: Θ̂ → −Θ̂ (sign-branch guard)")
+                    if i < n:
+                        new_state, info = loop.step(state, dt, method=method)
+                    else:
+                        new_state, info = state, loop.evaluate(state)
+                q, th = state.q, state.theta_hat
+                z, e, u, p = info["z"], info["e"], info["u"], info["p"]
+                tt = theta - th
+                e2 = e * e
+                V = 0.5 * float(z @ (e2[0::2] + e2[1::2])) \
+                    + 0.5 * float(tt @ (state.Gamma_inv @ tt))
+                L_t[i] = t
+                L_q[i] = q
+                L_u[i] = u
+                L_p[i] = p
+                L_e[i] = e
+                L_ph[i] = info["p_hat"]
+                L_z[i] = z
+                L_zh[i] = info["z_hat"]
+                L_th[i] = th
+                L_V[i] = V
+                L_s[i] = info["scale"]
+                pa = info["proj_active"]
+                L_pa[i] = pa
+                done[0] = i + 1
+                rms = sqrt(float(e2.sum()) / N)
+                u_inf = max(map(abs, u.tolist()))
+                if sample(t, p, z, rms, u_inf, V, isfinite(float(q.sum())), pa) is not None:
+                    return state, False
+                if i % period == 0:
+                    if not isfinite(float(state.Gamma.sum())):
+                        mon._stop(t, "diverged", "non-finite Γ")
+                        return state, False
+                    self._periodic(t, q, p, th, z, ibvs=False)
+                    if bar is not None and i:
+                        self._tick(bar, i, rms)
+                state = new_state
+        return state, False
+
+    def _run_ibvs(self, log: dict[str, NDArray[Any]], done: list[int], bar: Any,
+                  stop_event: _StopEvent | None) -> tuple[Any, bool]:
+        s, be, mon = self.scenario, self.be, self.monitor
+        ctl = s.controller
+        th = self.theta if self.law == "ibvs_true" else self.theta_hat0
+        lam, u_max, p_d = ctl.ibvs_gain, ctl.u_max, s.p_d
+        A, Rc, pc, X, dh = s.A_bar, s.R_c, s.p_c, s.x_p, s.dh
+
+        def f(q: NDArray[np.float64], full: bool = False) -> tuple[NDArray[np.float64], dict[str, Any] | None]:
+            R_r, x_r = be.fkine(q, dh)
+            J = be.jacob0(q, dh)
+            p, z = be.pixels(A, Rc, pc, X, R_r, x_r)
+            e = p - p_d
+            L = be.interaction(R_r, x_r, J, p, th)
+            u = -lam * np.linalg.lstsq(L, e, rcond=None)[0]
+            u, scale = saturate(u, u_max)
+            if not full:
+                return u, None
+            p_hat, z_hat = be.predict(R_r, x_r, th)
+            return u, {"u": u, "p": p, "z": z, "e": e, "p_hat": p_hat, "z_hat": z_hat,
+                       "scale": scale, "proj_active": 0}
+
+        q = np.array(s.q0, dtype=float)
+        dt, n, rk4 = self.dt, self.n_steps, self.method == "rk4"
+        period = mon.period_steps
+        for i in range(n + 1):
+            if stop_event is not None and stop_event.is_set():
+                return q, True
+            t = i * dt
+            with np.errstate(all="ignore"):
+                try:
+                    k1, info = f(q, full=True)
+                except np.linalg.LinAlgError:
+                    mon._stop(t, "diverged", "image Jacobian not finite (least squares failed)")
+                    return q, False
+            assert info is not None
+            self._record(log, i, t, q, info, th, math.nan)
+            done[0] = i + 1
+            if self._check(i, t, q, info, th, None) is not None:
+                return q, False
+            if i % period == 0:
+                self._periodic(t, q, info["p"], th, info["z"], ibvs=True)
+                if bar is not None and i:
+                    self._tick(bar, i, rms_per_point(info["e"]))
+            if i == n:
+                break
+            with np.errstate(all="ignore"):
+                try:
+                    if rk4:
+                        k2 = f(q + 0.5 * dt * k1)[0]
+                        k3 = f(q + 0.5 * dt * k2)[0]
+                        k4 = f(q + dt * k3)[0]
+                        q = q + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                    else:
+                        q = q + dt * k1
+                except np.linalg.LinAlgError:
+                    mon._stop(t, "diverged", "image Jacobian not finite (least squares failed)")
+                    return q, False
+        return q, False
+
+    # ------------------------------------------------------------ summary
+    def _summary(self, traj: dict[str, NDArray[Any]], interrupted: bool,
+                 wall: float) -> dict[str, Any]:
+        s, mon, ctl = self.scenario, self.monitor, self.scenario.controller
+        t, rms, pred = traj["t"], traj["rms"], traj["pred_rms"]
+        m = t.size
+        rms_final = float(rms[-1]) if m else math.nan
+        status = final_status(rms_final, mon.stop, mon.stalled, interrupted)
+        T = self.n_steps * self.dt
+        rms_at: dict[str, float | None] = {}
+        for tau in RMS_TIMES:
+            if tau <= T + 1e-9:
+                j = int(round(tau / self.dt))
+                rms_at[f"{tau:g}"] = _fin(float(rms[j])) if j < m else None
+        th = traj["theta_hat"]
+        out: dict[str, Any] = {
+            "status": status,
+            "success": status in SUCCESS,
+            "scenario": s.name,
+            "configuration": s.configuration,
+            "controller": self.law,
+            "backend": self.backend_name,
+            "method": self.method,
+            "dt": self.dt,
+            "T": T,
+            "t_end": float(t[-1]) if m else 0.0,
+            "steps": max(m - 1, 0),
+            "samples": m,
+            "rms_initial": _fin(float(rms[0])) if m else None,
+            "rms_final": _fin(rms_final),
+            "rms_at": rms_at,
+            "t_1px": _first_below(t, rms, 1.0),
+            "t_05px": _first_below(t, rms, 0.5),
+            "t_01px": _first_below(t, rms, 0.1),
+            "pred_rms_initial": _fin(float(pred[0])) if m else None,
+            "pred_rms_final": _fin(float(pred[-1])) if m else None,
+            "max_abs_u": _fin(float(np.max(np.abs(traj["u"])))) if m else None,
+            "min_scale": _fin(float(np.min(traj["scale"]))) if m else None,
+            "min_z_hat": _fin(float(np.min(traj["z_hat"]))) if m else None,
+            "min_z": _fin(float(np.min(traj["z"]))) if m else None,
+            "max_z": _fin(float(np.max(traj["z"]))) if m else None,
+            "V_initial": _fin(float(traj["V"][0])) if m else None,
+            "V_final": _fin(float(traj["V"][-1])) if m else None,
+            "k": ctl.k,
+            "alpha": self.alpha,
+            "alpha_rule": ("auto: 1 + max z(0)^2/epsilon" if ctl.alpha == "auto" else "given")
+            if self.alpha is not None else None,
+            "epsilon": ctl.epsilon,
+            "u_max": ctl.u_max,
+            "ibvs_gain": ctl.ibvs_gain if self.law.startswith("ibvs") else None,
+            "gamma0": ctl.gamma0 if self.alpha is not None else None,
+            "gamma0_scale": self.gamma0_scale,
+            "gamma0_target": ctl.gamma0_target if ctl.gamma0 == "group" and self.alpha else None,
+            "stability_limit": STABILITY_LIMIT[self.method],
+            "stability_number_goal": self.stability_goal,
+            "theta_hat_rel_change": _fin(float(np.linalg.norm(th[-1] - th[0])
+                                               / max(np.linalg.norm(th[0]), 1e-300))) if m else None,
+            "depth_rel_error_final": ([_fin(float(v)) for v in
+                                       (traj["z_hat"][-1] - traj["z"][-1]) / traj["z"][-1]]
+                                      if m else None),
+            "sign_flipped_at_start": self.sign_flipped_at_start,
+            "interrupted": interrupted,
+            "wall_s": wall,
+            "events": list(mon.events),
+        }
+        out.update(mon.summary())
+        return out
+
+
+def simulate(scenario: Scenario | str | os.PathLike[str], backend: Any = "c",
+             controller: str | None = None, progress: bool = False,
+             stop_event: _StopEvent | None = None, thresholds: Thresholds | None = None,
+             interruptible: bool = True) -> SimResult:
+    """Run ``scenario`` (a Scenario, built-in name or file) in closed loop; see the module doc.
+
+    Summary keys: ``status``, ``success``, ``rms_final``, ``rms_at`` (RMS at 0.5/1/2/5/10 s, those
+    ≤ T; null past an early stop), ``t_1px``, ``t_05px``, ``t_01px`` (first time below; null if
+    never), ``pred_rms_final``, ``max_abs_u``, ``min_z_hat``, ``min_z``, ``projection_steps``,
+    ``sign_flips``, ``v_increases``, ``events``, ``wall_s``, ``backend``, ``controller``,
+    ``steps`` and more (k, α, Γ(0) factor, stability numbers, σ minima, thresholds).
+    """
+    return Simulation(scenario, backend, controller, thresholds).run(progress, stop_event,
+                                                                    interruptible)
+

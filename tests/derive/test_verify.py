@@ -1,0 +1,357 @@
+"""`vsgen verify`: every identity passes, the errata are reported as expected failures, the
+JSON output and the exit code, a broken identity is caught, and SymPy agrees with SymEngine.
+
+The full verification (≈ 6 s) runs once, through the real command line, and its JSON is shared.
+"""
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import symengine as se
+import sympy as sp
+
+from vsgen.derive import verify
+from vsgen.derive.cli import verify_main
+from vsgen.derive.geometry import CONFIGURATIONS
+from vsgen.derive.identities import identities
+from vsgen.derive.model import Model
+from vsgen.derive.sampling import Evaluator, sample_state
+
+CONFIG_NAMES = list(CONFIGURATIONS)
+KEYS = {"identity", "equation", "configuration", "method", "residual", "passed"}
+
+
+def _vsgen() -> list[str]:
+    exe = Path(sys.executable).with_name("vsgen")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "vsgen.runtime.cli"]
+
+
+@pytest.fixture(scope="module")
+def cli_run():
+    proc = subprocess.run(_vsgen() + ["verify", "--json"], capture_output=True, text=True, timeout=300)
+    return proc
+
+
+@pytest.fixture(scope="module")
+def rows(cli_run):
+    assert cli_run.returncode == 0, cli_run.stderr
+    return json.loads(cli_run.stdout)
+
+
+@pytest.fixture(scope="module")
+def models():
+    return {name: Model(cfg, 4) for name, cfg in CONFIGURATIONS.items()}
+
+
+@pytest.fixture(scope="module")
+def idents(models):
+    return {name: {i.key: i for i in identities(m)} for name, m in models.items()}
+
+
+def find(rows, configuration, identity_part, method_part=""):
+    hits = [r for r in rows if r["configuration"] == configuration and identity_part in r["identity"]
+            and method_part in r["method"]]
+    assert hits, (configuration, identity_part, method_part)
+    return hits
+
+
+# --- the command line ----------------------------------------------------------------------
+
+def test_cli_json_exit_code_and_keys(cli_run, rows):
+    assert cli_run.returncode == 0
+    assert cli_run.stderr.strip() == ""
+    assert isinstance(rows, list) and rows
+    for r in rows:
+        assert isinstance(r, dict)
+        assert KEYS <= set(r), set(r)
+        assert isinstance(r["passed"], bool)
+        assert r["residual"] is None or isinstance(r["residual"], (int, float))
+    assert {r["configuration"] for r in rows} == set(CONFIG_NAMES)
+
+
+def test_every_check_passes(rows):
+    failed = [(r["configuration"], r["identity"], r["method"]) for r in rows if not r["passed"]]
+    assert not failed
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_every_identity_proved_and_checked(rows, idents, name):
+    """Each identity that must hold has a passing symbolic proof and a passing numeric check."""
+    for ident in idents[name].values():
+        if not ident.holds:
+            continue
+        mine = [r for r in rows if r["configuration"] == name and r["identity"] == ident.identity]
+        methods = {r["method"].split(",")[0].split(" (")[0] for r in mine}
+        assert "numeric" in methods, ident.identity
+        if ident.cleared is not None:
+            assert "symbolic proof" in methods, ident.identity
+        for r in mine:
+            assert r["passed"], r
+            if r["method"].startswith("numeric"):
+                assert r["residual"] <= verify.NUMERIC_TOL, r
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_finite_difference_row(rows, name):
+    (r,) = find(rows, name, "against finite differences", "finite difference")
+    assert r["passed"] and r["residual"] <= verify.FD_TOL
+
+
+# --- the errata rows -------------------------------------------------------------------------
+
+def _refuted(r, erratum):
+    assert r["expected"] == f"fails (erratum {erratum})", r
+    assert r["passed"] is True, r
+    assert r["residual"] > verify.REFUTED, r
+
+
+def test_erratum1_printed_rate_refuted(rows):
+    for part in ("(10) as printed, base-frame J_r", "(10) as printed, EE-frame J_e", "(14) as printed"):
+        (r,) = find(rows, "camera_in_hand", part, "numeric")
+        _refuted(r, 1)
+    (r,) = find(rows, "camera_in_hand", "R_r transposed and mixed Jacobian", "numeric")
+    assert r["passed"] and r["residual"] <= verify.NUMERIC_TOL
+    for name in CONFIG_NAMES:
+        for r in find(rows, name, "dm̄_i/dt = corrected closed form"):
+            assert r["passed"] and r["expected"] == "holds"
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum2_printed_38_refuted(rows, name):
+    (r,) = find(rows, name, "(38) as printed", "numeric")
+    _refuted(r, 2)
+    for r in find(rows, name, "with the corrected (38)"):
+        assert r["passed"] and r["expected"] == "holds"
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum2_printed_38_refuted_for_every_point(models, name):
+    """p̃_i = W̄_i[Θ̃1i; Θ̃2i]/z_i for every point; the printed [Θ̂1i; Θ̃2i] fails for every point."""
+    m = models[name]
+    par, n = m.param, m.n_points
+    ev = Evaluator(m)
+    rng = np.random.default_rng(8)
+    W1 = [par.W1(i) for i in range(n)]
+    W2 = [par.W2(i) for i in range(n)]
+    worst_ok, worst_printed = np.zeros(n), np.full(n, np.inf)
+    for _ in range(10):
+        st = sample_state(m, ev, rng)
+        p_hat = st["vector"][ev.symbols.index(m.s.p_hat[0]):][: 2 * n]
+        tt = st["theta"] - st["theta_hat"]
+        for i in range(n):
+            w1 = ev(W1[i], st).reshape(2, -1)
+            w2 = ev(W2[i], st).reshape(1, -1)
+            Wb = np.hstack([w1, -p_hat[2 * i: 2 * i + 2, None] * w2])
+            t1, t2 = par.theta1[i], par.theta2[i]
+            p_tilde = st["p"][2 * i: 2 * i + 2] - p_hat[2 * i: 2 * i + 2]
+            ok = Wb @ np.concatenate([tt[t1], tt[t2]]) / st["z"][i]
+            printed = Wb @ np.concatenate([st["theta_hat"][t1], tt[t2]]) / st["z"][i]
+            worst_ok[i] = max(worst_ok[i], verify.relative_residual(p_tilde, ok))
+            worst_printed[i] = min(worst_printed[i], verify.relative_residual(p_tilde, printed))
+    assert np.all(worst_ok < 1e-9), worst_ok
+    assert np.all(worst_printed > verify.REFUTED), worst_printed
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum3_printed_52_refuted(rows, name):
+    (r,) = find(rows, name, "Ā_e1 in every block", "numeric")
+    _refuted(r, 3)
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum4_B1_and_Pi_of_57_hold(rows, name):
+    """(18) is what "(19)" means; Π = (B1 + ½E1C1)J_r of (57) holds."""
+    for part in ("Z ė = B1 J_r u", "Ż e = E1 C1 J_r u", "Π = (B1 + ½E1C1) J_r"):
+        hits = [r for r in find(rows, name, part) if "as printed" not in r["identity"]]
+        assert {r["method"].split(" (")[0].split(",")[0] for r in hits} == {"symbolic proof", "numeric"}
+        assert all(r["passed"] and r["expected"] == "holds" for r in hits)
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum6_W3_zero_columns_row(rows, name):
+    (r,) = find(rows, name, "W3 uses 117 of p = 120 entries", "structural")
+    assert r["expected"] == "fails (erratum 6)" and r["passed"] and r["residual"] == 3
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum7_lyapunov_row(rows, name):
+    (r,) = find(rows, name, "dV/dt = ", "numeric")
+    assert r["expected"] == "holds (erratum 7)" and r["passed"] and r["residual"] <= verify.NUMERIC_TOL
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum7_alpha_max_z_suffices(models, name):
+    """V̇ along (27), (44), (48) from the definitions: ≤ −k|Π̂ᵀe|² with α = max z; with
+    α < min z and e = 0 it is positive, so α ≥ max z is the bound the proof needs."""
+    m = models[name]
+    n, p = m.n_points, m.p
+    ev = Evaluator(m)
+    rng = np.random.default_rng(9)
+    Wbar, Pi_u = se.DenseMatrix(m.Wbar), se.DenseMatrix(m.Pi_u)
+    W3 = se.DenseMatrix(m.W3)
+    Pi_hat = m.Pi_nu_of(se.DenseMatrix(p, 1, list(m.theta_hat)))
+    i_nu, i_pd, i_ph = (ev.symbols.index(s[0]) for s in (m.s.nu, m.s.p_d, m.s.p_hat))
+    k, done = 0.01, 0
+    while done < 8:
+        st = sample_state(m, ev, rng)
+        if np.min(st["z"]) < 0.1:               # points in front of the camera (eq. 34)
+            continue
+        done += 1
+        for alpha_of, zero_e in ((np.max, False), (lambda z: 0.5 * np.min(z), True)):
+            vec = st["vector"].copy()
+            if zero_e:
+                vec[i_pd: i_pd + 2 * n] = st["p"]
+            e = st["p"] - vec[i_pd: i_pd + 2 * n]
+            Ph = ev(Pi_hat, {"vector": vec}).reshape(2 * n, 6)
+            u = -k * Ph.T @ e                       # (27), J_r = I without loss
+            vec[i_nu: i_nu + 6] = u
+            s = {"vector": vec}
+            Wb = ev(Wbar, s).reshape(2 * n, p)
+            W3u = ev(W3, s).reshape(2 * n, p)
+            tt = st["theta"] - st["theta_hat"]
+            p_tilde = st["p"] - vec[i_ph: i_ph + 2 * n]
+            alpha = alpha_of(st["z"])
+            # V = ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃: eᵀ(Zė + ½Że) = eᵀΠu (20); dΘ̃/dt = −Γ(αW̄ᵀp̃ + W3ᵀe) (44);
+            # d(Γ⁻¹)/dt = 2W̄ᵀW̄ (48)
+            Vdot = e @ ev(Pi_u, s) - tt @ (alpha * Wb.T @ p_tilde + W3u.T @ e) + np.sum((Wb @ tt) ** 2)
+            scale = np.sum((Wb @ tt) ** 2) * alpha / np.min(st["z"]) + k * np.sum((Ph.T @ e) ** 2)
+            if zero_e:
+                assert Vdot > 0.1 * np.sum((Wb @ tt) ** 2)
+            else:
+                assert Vdot <= -k * np.sum((Ph.T @ e) ** 2) + 1e-9 * scale
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum8_rank_rows(rows, name):
+    (r,) = find(rows, name, "rank ∫W̄ᵀW̄ = 119 of 120", "numeric")
+    assert r["expected"] == "fails (erratum 8)" and r["passed"]
+    (r,) = find(rows, name, "Π̂Π̂ᵀ is 8×8 of rank", "numeric")
+    assert r["expected"] == "fails (erratum 8)" and r["passed"] and r["residual"] <= 6
+    for r in find(rows, name, "W̄(p̂) Θ̂ = 0"):
+        assert r["passed"]
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum9_sign_branch_rows(rows, name):
+    hits = find(rows, name, "Θ → −Θ")
+    assert len(hits) == 2 and all(r["passed"] for r in hits)
+
+
+# --- a broken identity is caught -----------------------------------------------------------
+
+ARGS = ["--configuration", "camera_in_hand", "--states", "5"]
+
+
+def test_broken_identity_makes_verify_fail(monkeypatch, capsys):
+    original = verify.identities
+
+    def broken(m):
+        out = original(m)
+        for ident in out:
+            if ident.key == "W3":               # Πu = W3Θ with its first row perturbed by 1 %
+                bump = ident.rhs[0] * se.Rational(1, 100)
+                ident.rhs = [ident.rhs[0] + bump] + list(ident.rhs[1:])
+                ident.cleared = [se.expand(ident.cleared[0] - bump)] + list(ident.cleared[1:])
+        return out
+
+    monkeypatch.setattr(verify, "identities", broken)
+    rc = verify_main(ARGS)
+    err = capsys.readouterr().err
+    assert rc != 0
+    failed = [line for line in err.splitlines() if "FAILED" in line]
+    assert any("Π u = W3 Θ (21)" in line and "symbolic proof" in line for line in failed), err
+    assert any("Π u = W3 Θ (21)" in line and "numeric" in line for line in failed), err
+    assert all("Π u = W3 Θ" in line for line in failed), err
+
+
+def test_dropped_W3_column_makes_verify_fail(monkeypatch, capsys):
+    original = Model.W3.func
+
+    def dropped(self):
+        if "_dropped_W3" not in self.__dict__:
+            W = original(self)
+            j = next(c for c in range(W.cols) if any(W[r, c] != 0 for r in range(W.rows)))
+            self.__dict__["_dropped_W3"] = se.DenseMatrix(
+                W.rows, W.cols, [0 if c == j else W[r, c] for r in range(W.rows) for c in range(W.cols)])
+        return self.__dict__["_dropped_W3"]
+
+    monkeypatch.setattr(Model, "W3", property(dropped))
+    rc = verify_main(ARGS)
+    err = capsys.readouterr().err
+    assert rc != 0
+    assert "FAILED Π u = W3 Θ (21)" in err, err
+    assert "FAILED Π u = W3 Θ against finite differences" in err, err
+
+
+# --- SymPy as the reference engine ---------------------------------------------------------
+
+@pytest.mark.parametrize("name, keys", [("camera_in_hand", ["W3", "z", "B1", "ptilde"]),
+                                         ("fixed_camera", ["W3", "z"])])
+def test_sympy_proofs_agree_with_symengine(idents, name, keys):
+    for key in keys:
+        ident = idents[name][key]
+        assert verify.prove(ident, engine="sympy") is True, key
+        assert verify.prove(ident, engine="symengine") is True, key
+
+
+def test_sympy_proof_rejects_a_false_identity(idents):
+    for key in ("W3", "z", "B1"):
+        ident = idents["camera_in_hand"][key]
+        wrong = dataclasses.replace(ident, cleared=[ident.cleared[0] + se.Symbol("pc1") ** 2]
+                                    + list(ident.cleared[1:]))
+        assert verify.prove(wrong, engine="sympy") is False, key
+        assert verify.prove(wrong, engine="symengine") is False, key
+
+
+def _sym_matrix(prefix, rows, cols):
+    return sp.Matrix(rows, cols, [sp.Symbol(f"{prefix}{i + 1}{j + 1}") for i in range(rows) for j in range(cols)])
+
+
+def _sym_vector(names):
+    return sp.Matrix([sp.Symbol(s) for s in names])
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_sympy_reference_rebuild_of_21_and_33(models, name):
+    """(21) and (33) proved in SymPy from the geometry alone: Πu = Ā_ei ṁ̄_i + ½ż_i e_i rebuilt
+    with SymPy's own differentiation along Ṙ_r = S(ω)R_r, ẋ_r = v, against the engine's W3 Θ;
+    z_i = r_c3ᵀ(...) against the engine's W2 Θ2i. The engine's ``cleared`` lists are already
+    expanded by SymEngine, so this is the independent check."""
+    m = models[name]
+    par, n = m.param, m.n_points
+    A, R_c, R_r = _sym_matrix("a", 2, 3), _sym_matrix("Rc", 3, 3), _sym_matrix("Rr", 3, 3)
+    x_r, p_c = _sym_vector(["xr1", "xr2", "xr3"]), _sym_vector(["pc1", "pc2", "pc3"])
+    nu = _sym_vector([f"nu{k}" for k in range(1, 7)])
+    v, w = nu[:3, 0], nu[3:, 0]
+    S = lambda a: sp.Matrix([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])  # noqa: E731
+    R_dot = S(w) * R_r
+
+    def ddt(expr):
+        return (sum((sp.diff(expr, R_r[j, k]) * R_dot[j, k] for j in range(3) for k in range(3)), sp.S(0))
+                + sum((sp.diff(expr, x_r[j]) * v[j] for j in range(3)), sp.S(0)))
+
+    theta = sp.Matrix([sp.sympify(e.expr) for e in par.entries])
+    W3 = sp.Matrix([[sp.sympify(m.W3[r, j]) for j in range(m.p)] for r in range(2 * n)])
+    W3theta = W3 * theta
+    for i in range(n):
+        x = _sym_vector([f"x{k}_{i + 1}" for k in (1, 2, 3)])
+        mbar = m.config.mbar(R_c, R_r, x_r, p_c, x)
+        mdot = mbar.applyfunc(ddt)
+        u, vv = sp.Symbol(f"u_{i + 1}"), sp.Symbol(f"v_{i + 1}")
+        ud, vd = sp.Symbol(f"ud_{i + 1}"), sp.Symbol(f"vd_{i + 1}")
+        Bm = (A - sp.Matrix([[0, 0, u], [0, 0, vv]])) * mdot            # Ā_ei ṁ̄_i = B1 J_r u
+        Pi_u = [Bm[0] + mdot[2] * (u - ud) / 2, Bm[1] + mdot[2] * (vv - vd) / 2]
+        for a in range(2):
+            assert sp.expand(Pi_u[a] - W3theta[2 * i + a]) == 0, (i, a)
+        W2 = sp.Matrix([[sp.sympify(par.Zd[i, j]) for j in par.theta2[i]]])
+        z_param = (W2 * sp.Matrix([theta[j] for j in par.theta2[i]]))[0]
+        assert sp.expand(mbar[2] - z_param) == 0, i
+    # and the rebuild is sharp: a wrong sign of ω is not W3 Θ
+    x = _sym_vector(["x1_1", "x2_1", "x3_1"])
+    wrong = (A * (m.config.mbar(R_c, R_r, x_r, p_c, x))).applyfunc(
+        lambda e: ddt(e).subs({w[0]: -w[0], w[1]: -w[1], w[2]: -w[2]}, simultaneous=True))
+    assert sp.expand(wrong[0] - W3theta[0].subs({sp.Symbol("u_1"): 0, sp.Symbol("ud_1"): 0})) != 0
