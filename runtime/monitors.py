@@ -14,8 +14,12 @@ Before the run (:meth:`HealthMonitor.pre_run`, events at t = 0)
 
 Every sample (:meth:`HealthMonitor.sample`; the first four stop the run, in this order)
   * ``diverged``: a non-finite state/output, RMS error > ``diverge_factor`` × its initial value
-    (or × ``tol_px`` if that is larger),
-    or a pixel coordinate beyond ``pixel_limit`` in magnitude.
+    (or × ``tol_px`` if that is larger), a pixel coordinate beyond ``pixel_limit`` in magnitude,
+    or chatter, the signature of a gain above the discrete stability limit: the applied u
+    reverses direction (uₙ·uₙ₋₁ < 0, both |u|∞ > ``stall_u``) in ``chatter_reversals`` of the
+    last ``chatter_window`` steps. A smooth solution never does that at 1 kHz; S1 with
+    k = 4e-4 does ~26 times in 100 steps while its error stays bounded near 0.4 px (a chaotic
+    numerical oscillation, not a solution of the ODE), every stable reference run 0 times.
   * ``depth_lost``: a true depth z_i ≤ 0 (point index).
   * ``fov_exit``: a true feature point outside [0, width] × [0, height] (point index).
   * ``stalled`` (does not stop): |u|∞ < ``stall_u`` continuously for more than ``stall_time``
@@ -41,6 +45,7 @@ Final status (:func:`final_status`), with ``rms_final`` the RMS pixel error per 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -68,6 +73,8 @@ class Thresholds:
     diverge_factor: float = 10.0   # RMS error above this multiple of its initial value
     pixel_limit: float = 1e4       # |pixel coordinate| beyond this is divergence
     v_rel: float = 1e-9            # relative increase of V in one step that is counted
+    chatter_window: int = 100      # steps in the sliding window of the chatter test
+    chatter_reversals: int = 10    # reversals of u within the window that mean instability
     sigma_J: float = 1e-3          # σmin(J_r) below this: near a kinematic singularity
     sigma_Pi_rel: float = 1e-4     # σmin/σmax of Π̂ (or L̂) below this: rank loss
     check_period: float = 0.01     # s between the σ checks
@@ -103,6 +110,11 @@ class HealthMonitor:
         self._inv_hi = 1.0 / np.tile([self.W, self.H], self.N)
         self.rms0: float | None = None
         self.stop: str | None = None
+        # chatter
+        self._u_prev: np.ndarray | None = None
+        self._u_prev_inf = 0.0
+        self._reversals: deque[bool] = deque(maxlen=self.th.chatter_window)
+        self._n_reversals = 0
         # stall
         self._still_since: float | None = None
         self.stalled = False
@@ -172,8 +184,9 @@ class HealthMonitor:
                            f"< epsilon = {epsilon:g} m (the projection will act)", point=i + 1)
 
     # ------------------------------------------------------------ every sample
-    def sample(self, t: float, p: np.ndarray, z: np.ndarray, rms: float, u_inf: float,
-               V: float | None = None, finite: bool = True, proj_active: int = 0) -> str | None:
+    def sample(self, t: float, p: np.ndarray, z: np.ndarray, rms: float, u: np.ndarray,
+               u_inf: float, V: float | None = None, finite: bool = True,
+               proj_active: int = 0) -> str | None:
         """Check one logged sample; returns "diverged" / "depth_lost" / "fov_exit" to stop.
 
         Kept to a handful of numpy calls: it runs at every step of the integration.
@@ -188,6 +201,21 @@ class HealthMonitor:
         if rms > th.diverge_factor * max(self.rms0, th.tol_px):
             return self._stop(t, "diverged", f"RMS error {rms:.4g} px grew above "
                               f"{th.diverge_factor:g} x its initial {self.rms0:.4g} px")
+        # chatter: u reversing direction from one step to the next (numerical instability)
+        up = self._u_prev
+        rev = up is not None and u_inf > th.stall_u and self._u_prev_inf > th.stall_u \
+            and float(u @ up) < 0.0
+        self._u_prev, self._u_prev_inf = u, u_inf
+        win = self._reversals
+        if len(win) == win.maxlen:
+            self._n_reversals -= win[0]
+        win.append(rev)
+        self._n_reversals += rev
+        if self._n_reversals >= th.chatter_reversals:
+            return self._stop(t, "diverged", f"numerical instability: the joint rates u reversed "
+                              f"direction in {self._n_reversals} of the last {len(win)} steps "
+                              "(chatter: the gain is too high for this step; see "
+                              "gain_above_stability_limit)")
         # depth and field of view (pixels scaled so that the image is [0, 1]^2N)
         ps = p * self._inv_hi
         if ps.min() < 0.0 or ps.max() > 1.0:

@@ -339,7 +339,7 @@ class Simulation:
         u_inf = float(np.max(np.abs(u)))
         finite = extra_finite and math.isfinite(float(q.sum())) and \
             math.isfinite(float(theta_hat.sum()))
-        return self.monitor.sample(t, info["p"], info["z"], rms, u_inf, V, finite,
+        return self.monitor.sample(t, info["p"], info["z"], rms, u, u_inf, V, finite,
                                    int(info.get("proj_active", 0)))
 
     def _periodic(self, t: float, q: NDArray[np.float64], p: NDArray[np.float64],
@@ -420,7 +420,7 @@ class Simulation:
                 done[0] = i + 1
                 rms = sqrt(float(e2.sum()) / N)
                 u_inf = max(map(abs, u.tolist()))
-                if sample(t, p, z, rms, u_inf, V, isfinite(float(q.sum())), pa) is not None:
+                if sample(t, p, z, rms, u, u_inf, V, isfinite(float(q.sum())), pa) is not None:
                     return state, False
                 if i % period == 0:
                     if not isfinite(float(state.Gamma.sum())):

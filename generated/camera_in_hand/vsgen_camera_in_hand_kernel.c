@@ -11,6 +11,7 @@
 #define NR 8
 #define NPTS 4
 #define NX 28926
+#define NX1 (6 + P + P * P)
 
 static const int W3_colptr[P + 1] = {0, 4, 8, 12, 12, 16, 20, 24, 24, 32, 40, 48, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 66, 68, 70, 72, 74, 76, 78, 80, 82, 84, 85, 86, 87, 88, 89, 90, 91, 92, 93, 94, 95, 96, 97, 98, 99, 100, 101, 102, 104, 106, 108, 110, 112, 114, 116, 118, 120, 121, 122, 123, 124, 125, 126, 127, 128, 129, 130, 131, 132, 133, 134, 135, 136, 137, 138, 140, 142, 144, 146, 148, 150, 152, 154, 156, 157, 158, 159, 160, 161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 176, 178, 180, 182, 184, 186, 188, 190, 192};
 static const int W3_row[192] = {0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 1, 3, 5, 7, 1, 3, 5, 7, 1, 3, 5, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 3, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 4, 4, 4, 4, 4, 4, 4, 4, 4, 5, 5, 5, 5, 5, 5, 5, 5, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 6, 6, 6, 6, 6, 6, 6, 6, 6, 7, 7, 7, 7, 7, 7, 7, 7, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7};
@@ -34,18 +35,35 @@ static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 
 #define W_VEC (W_NZ + 192 + 208 + 52)   /* R_r, x_r, J_r, p, z, u, e, p_tilde */
 #define W_CASADI (W_VEC + 9 + 3 + 36 + NR + NPTS + 6 + NR + NR)
 #define W_STAGES (W_CASADI + 241)
-#define W_TOTAL (W_STAGES + 5 * NX)
+#define W_TOTAL (W_STAGES + 5 * NX1)
 
 int vsgen_camera_in_hand_work_size(void) { return W_TOTAL; }
+
+/* out = sum_r a[r] Y[r,:]: one store per entry instead of NR read-modify-writes */
+static void combine_rows(double* restrict out, const double* restrict a, const double* restrict Y) {
+  int i, r;
+  for (i = 0; i < P; ++i) out[i] = a[0] * Y[i];
+  for (r = 1; r < NR; ++r) {
+    const double ar = a[r];
+    const double* restrict y = Y + (long)r * P;
+    for (i = 0; i < P; ++i) out[i] += ar * y[i];
+  }
+}
+
+/* y += a x over p entries; restrict on parameters lets compilers vectorize at -O2 */
+static void axpy_p(double* restrict y, double a, const double* restrict x) {
+  int i;
+  for (i = 0; i < P; ++i) y[i] += a * x[i];
+}
 int vsgen_camera_in_hand_iwork_size(void) { return 0 + 1; }
 
 void vsgen_camera_in_hand_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
                             const double* e, const double* p_tilde, double alpha,
-                            double* theta_dot, double* Gamma_dot, double* Gamma_inv_dot,
-                            double* work) {
-  double* restrict g = work + W_G;
-  double* restrict Y = work + W_Y;
-  double* restrict td = theta_dot;
+                            double* theta_dot, double* Gamma_dot, double* Gamma_inv_acc,
+                            double weight, double* work) {
+  double* g = work + W_G;
+  double* Y = work + W_Y;
+  double* td = theta_dot;
   int i, j, r, kk, ll;
   for (j = 0; j < P; ++j) {
     double acc = 0.0;
@@ -57,35 +75,26 @@ void vsgen_camera_in_hand_update_terms(const double* Gamma, const double* W3_nz,
   for (i = 0; i < P; ++i) td[i] = 0.0;
   for (j = 0; j < P; ++j) {                      /* theta_dot = Gamma g, by columns */
     const double gj = g[j];
-    const double* restrict col = Gamma + (long)j * P;
-    for (i = 0; i < P; ++i) td[i] += col[i] * gj;
+    axpy_p(td, gj, Gamma + (long)j * P);
   }
   memset(Y, 0, sizeof(double) * NR * P);
   for (j = 0; j < P; ++j) {                      /* Y[r,:] += Wbar[r,j] Gamma[j,:] */
-    const double* restrict row_j = Gamma + (long)j * P;   /* symmetric: row j == column j */
-    for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk) {
-      const double w = Wbar_nz[kk];
-      double* restrict y = Y + (long)WB_row[kk] * P;
-      for (i = 0; i < P; ++i) y[i] += w * row_j[i];
-    }
+    const double* row_j = Gamma + (long)j * P;   /* symmetric: row j == column j */
+    for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk)
+      axpy_p(Y + (long)WB_row[kk] * P, Wbar_nz[kk], row_j);
   }
   /* Gamma_dot = -2 Y^T Y column by column; full columns keep the loops fixed-length (they
    * vectorize) and the result is exactly symmetric: each entry sums the same products. */
   for (j = 0; j < P; ++j) {
-    double* restrict out = Gamma_dot + (long)j * P;
-    for (i = 0; i < P; ++i) out[i] = 0.0;
-    for (r = 0; r < NR; ++r) {
-      const double* restrict y = Y + (long)r * P;
-      const double yj = -2.0 * y[j];
-      for (i = 0; i < P; ++i) out[i] += yj * y[i];
-    }
+    double a[NR];
+    for (r = 0; r < NR; ++r) a[r] = -2.0 * Y[(long)r * P + j];
+    combine_rows(Gamma_dot + (long)j * P, a, Y);
   }
-  if (Gamma_inv_dot) {                           /* 2 Wbar^T Wbar: sparse outer products */
-    memset(Gamma_inv_dot, 0, sizeof(double) * P * P);
+  if (Gamma_inv_acc) {                           /* += weight 2 Wbar^T Wbar: sparse outer products */
     for (r = 0; r < NR; ++r)
       for (kk = WB_rowptr[r]; kk < WB_rowptr[r + 1]; ++kk) {
-        const double wa = 2.0 * Wbar_nz[WB_rnz[kk]];
-        double* out = Gamma_inv_dot + (long)WB_rcol[kk] * P;
+        const double wa = 2.0 * weight * Wbar_nz[WB_rnz[kk]];
+        double* out = Gamma_inv_acc + (long)WB_rcol[kk] * P;
         for (ll = WB_rowptr[r]; ll < WB_rowptr[r + 1]; ++ll)
           out[WB_rcol[ll]] += wa * Wbar_nz[WB_rnz[ll]];
       }
@@ -103,11 +112,8 @@ int vsgen_camera_in_hand_project(const double* Gamma, const double* Zd_nz, const
       slope += Zd_nz[ZD_rnz[kk]] * theta_dot[ZD_rcol[kk]];
     if (slope >= 0.0) continue;                  /* moving away from the boundary: keep */
     for (j = 0; j < P; ++j) Ga[j] = 0.0;
-    for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk) {
-      const double a = Zd_nz[ZD_rnz[kk]];
-      const double* col = Gamma + (long)ZD_rcol[kk] * P;
-      for (j = 0; j < P; ++j) Ga[j] += a * col[j];
-    }
+    for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
+      axpy_p(Ga, Zd_nz[ZD_rnz[kk]], Gamma + (long)ZD_rcol[kk] * P);
     for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
       denom += Zd_nz[ZD_rnz[kk]] * Ga[ZD_rcol[kk]];
     if (denom <= 0.0) continue;
@@ -151,12 +157,14 @@ int vsgen_camera_in_hand_controller_step(const double* R_r, const double* x_r, c
   int r;
   run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, work, iwork);
   for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; }
-  vsgen_camera_in_hand_update_terms(Gamma, nz, nz + 192, e, pt, alpha, theta_dot, Gamma_dot, 0, work);
+  vsgen_camera_in_hand_update_terms(Gamma, nz, nz + 192, e, pt, alpha, theta_dot, Gamma_dot, 0, 0.0, work);
   return 0;
 }
 
-int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_dot, double* info,
-                  double* work, long long* iwork) {
+/* x_dot gets the first NX1 = 6 + p + p*p entries; weight * dGamma_inv/dt is added into
+ * Gamma_inv_acc (it does not feed back, so RK4 needs only its weighted stage sum). */
+static int rhs_core(const double* x, const double* params, double* x_dot, double* info,
+                    double* Gamma_inv_acc, double weight, double* work, long long* iwork) {
   const double* q = x;
   const double* theta_hat = x + 6;
   const double* Gamma = x + 6 + P;
@@ -193,10 +201,10 @@ int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_do
   if (adapt) {
     for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; }
     vsgen_camera_in_hand_update_terms(Gamma, nz, nz + 192, e, pt, alpha, x_dot + 6, x_dot + 6 + P,
-                           x_dot + 6 + P + (long)P * P, work);
+                           Gamma_inv_acc, weight, work);
     n_proj = vsgen_camera_in_hand_project(Gamma, nz + 192 + 208, z_hat, eps, x_dot + 6, work);
   } else {
-    memset(x_dot + 6, 0, sizeof(double) * (NX - 6));
+    memset(x_dot + 6, 0, sizeof(double) * (NX1 - 6));
   }
   memcpy(info, u, sizeof(double) * 6);
   memcpy(info + 6, p, sizeof(double) * NR);
@@ -206,26 +214,35 @@ int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_do
   return 0;
 }
 
+int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_dot, double* info,
+                  double* work, long long* iwork) {
+  memset(x_dot + NX1, 0, sizeof(double) * (NX - NX1));
+  return rhs_core(x, params, x_dot, info, x_dot + NX1, 1.0, work, iwork);
+}
+
 int vsgen_camera_in_hand_sim_step(const double* x, const double* params, double dt, int method,
                        double* x_next, double* info, double* work, long long* iwork) {
   double* k1 = work + W_STAGES;
-  double* k2 = k1 + NX;
-  double* k3 = k2 + NX;
-  double* k4 = k3 + NX;
-  double* tmp = k4 + NX;
+  double* k2 = k1 + NX1;
+  double* k3 = k2 + NX1;
+  double* k4 = k3 + NX1;
+  double* tmp = k4 + NX1;
+  double* Ginv = x_next + NX1;
   double scratch[32];
   long i;
-  vsgen_camera_in_hand_rhs(x, params, k1, info, work, iwork);
+  memcpy(Ginv, x + NX1, sizeof(double) * (NX - NX1));
   if (method == 1) {
-    for (i = 0; i < NX; ++i) x_next[i] = x[i] + dt * k1[i];
+    rhs_core(x, params, k1, info, Ginv, dt, work, iwork);
+    for (i = 0; i < NX1; ++i) x_next[i] = x[i] + dt * k1[i];
     return 0;
   }
-  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * dt * k1[i];
-  vsgen_camera_in_hand_rhs(tmp, params, k2, scratch, work, iwork);
-  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * dt * k2[i];
-  vsgen_camera_in_hand_rhs(tmp, params, k3, scratch, work, iwork);
-  for (i = 0; i < NX; ++i) tmp[i] = x[i] + dt * k3[i];
-  vsgen_camera_in_hand_rhs(tmp, params, k4, scratch, work, iwork);
-  for (i = 0; i < NX; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+  rhs_core(x, params, k1, info, Ginv, dt / 6.0, work, iwork);
+  for (i = 0; i < NX1; ++i) tmp[i] = x[i] + 0.5 * dt * k1[i];
+  rhs_core(tmp, params, k2, scratch, Ginv, dt / 3.0, work, iwork);
+  for (i = 0; i < NX1; ++i) tmp[i] = x[i] + 0.5 * dt * k2[i];
+  rhs_core(tmp, params, k3, scratch, Ginv, dt / 3.0, work, iwork);
+  for (i = 0; i < NX1; ++i) tmp[i] = x[i] + dt * k3[i];
+  rhs_core(tmp, params, k4, scratch, Ginv, dt / 6.0, work, iwork);
+  for (i = 0; i < NX1; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
   return 0;
 }

@@ -23,11 +23,11 @@ int vsgen_fixed_camera_iwork_size(void);
 
 /* The update-law terms of (44), (48), (49) from the nonzeros of W3 and Wbar:
  * theta_dot = Gamma (alpha Wbar^T p_tilde + W3^T e),  Gamma_dot = -2 Gamma Wbar^T Wbar Gamma,
- * Gamma_inv_dot = 2 Wbar^T Wbar (skipped when NULL). */
+ * and Gamma_inv_acc += weight * 2 Wbar^T Wbar (skipped when NULL). */
 void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
                             const double* e, const double* p_tilde, double alpha,
-                            double* theta_dot, double* Gamma_dot, double* Gamma_inv_dot,
-                            double* work);
+                            double* theta_dot, double* Gamma_dot, double* Gamma_inv_acc,
+                            double weight, double* work);
 
 /* Gamma-weighted projection keeping every predicted depth W2 Theta_hat_2i >= eps;
  * returns the number of constraints it acted on. */
