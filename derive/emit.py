@@ -87,6 +87,14 @@ def _rows_of(sp: ca.Sparsity, n_rows: int) -> tuple[list[int], list[int], list[i
     return ptr, [cols[k] for k in entries], entries
 
 
+def kernel_work_size(s: dict) -> int:
+    """The kernel's work size in doubles, mirroring the W_* layout of kernel.c.in."""
+    p, nr, n = s["P"], s["NR"], s["N"]
+    vec = 9 + 3 + 36 + nr + n + 6 + nr + nr
+    return (p + nr * p + p + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"]
+            + 5 * (6 + p + p * p))
+
+
 def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) -> dict:
     """All files of one configuration; returns its manifest entry."""
     cfg = m.config.name
@@ -144,8 +152,12 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         "c_sources": [f"{prefix}_functions.c", f"{prefix}_kernel.c"],
         "c_headers": [f"{prefix}_functions.h", f"{prefix}_kernel.h"],
         "functions": {name: dict(sig(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
-        "kernel": {"work_size": None, "n_state": subs["N_STATE"], "n_params": subs["N_PARAMS"],
-                   "n_info": subs["N_INFO"]},
+        "kernel": {"work_size": kernel_work_size(subs), "iwork_size": subs["CASADI_IW"] + 1,
+                   "n_state": subs["N_STATE"], "n_params": subs["N_PARAMS"], "n_info": subs["N_INFO"],
+                   "state_layout": "q(6), theta_hat(p), Gamma(p*p), Gamma_inv(p*p), column-major",
+                   "params_layout": "A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), "
+                                    "p_d(2N), k, alpha, epsilon, u_max, adapt",
+                   "info_layout": "u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections"},
         "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
                    "group": e.group} for j, e in enumerate(par.entries)],
         "theta1": [list(map(int, idx)) for idx in par.theta1],

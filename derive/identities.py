@@ -2,7 +2,8 @@
 
 An ``Identity`` holds lists of expressions: ``lhs`` and ``rhs`` as the paper defines them
 (evaluated numerically) and ``cleared``, the difference after multiplying out denominators,
-which must expand to zero for a symbolic proof (None where only a numeric check applies).
+which must expand to zero for a symbolic proof (None where only a numeric check applies);
+an entry of ``cleared`` may be a pair (a, b) of unexpanded sides, proved by expanding a − b.
 ``holds`` is False for the paper's printed forms that the math refutes (the errata).
 """
 from __future__ import annotations
@@ -113,8 +114,9 @@ def identities(m: Model) -> list[Identity]:
 
     # (21): Π u = W3 Θ
     W3theta = list(expand_matrix(m.W3 * theta))
+    # unexpanded sides, so that each engine does the expansion of its own proof
     out.append(Identity("W3", "Π u = W3 Θ", "(21)", list(m.Pi_u), W3theta,
-                        [se.expand(a - b) for a, b in zip(m.Pi_u, W3theta)]))
+                        list(zip(m.Pi_nu * s.nu, m.W3 * theta))))
     Pi_of = m.Pi_nu_of(theta)
     out.append(Identity("Pi_from_theta", "Π(Θ) built from W3 column by column equals Π", "(22), (57)",
                         list(m.Pi_nu), list(Pi_of),
@@ -122,8 +124,10 @@ def identities(m: Model) -> list[Identity]:
 
     # (33) and (35)
     z_param = [se.expand((par.W2(i) * par.select(theta, par.theta2[i]))[0]) for i in range(n)]
+    raw = [cfg.mbar(x.R_c, s.R_r, s.x_r, x.p_c, pt) for pt in x.points]
+    raw_W2t = [(par.W2(i) * par.select(theta, par.theta2[i]))[0] for i in range(n)]
     out.append(Identity("z", "z_i = W2 Θ2i", "(33)", list(m.z), z_param,
-                        [se.expand(a - b) for a, b in zip(m.z, z_param)]))
+                        [(raw[i][2], raw_W2t[i]) for i in range(n)]))
     lhs35, rhs35, cleared35 = [], [], []
     for i in range(n):
         W1t = par.W1(i) * par.select(theta, par.theta1[i])
@@ -131,7 +135,7 @@ def identities(m: Model) -> list[Identity]:
             pi = m.numerators[i][a] / m.z[i]
             lhs35.append(pi * z_param[i])
             rhs35.append(W1t[a])
-            cleared35.append(se.expand(m.numerators[i][a] * z_param[i] - m.z[i] * W1t[a]))
+            cleared35.append(((x.A_bar * raw[i])[a] * raw_W2t[i], raw[i][2] * W1t[a]))
     out.append(Identity("p", "p_i W2 Θ2i = W1 Θ1i", "(35)", lhs35, rhs35, cleared35))
 
     kron_l, kron_r = [], []
@@ -152,13 +156,14 @@ def identities(m: Model) -> list[Identity]:
     tt = se.DenseMatrix(m.p, 1, [theta[j] - th[j] for j in range(m.p)])
     Wt = expand_matrix(m.Wbar * tt)
     lhs43, rhs43, cleared43, rhs38p = [], [], [], []
-    th38 = se.DenseMatrix(m.p, 1, [th[j] if j in set(par.theta1[0]) - set(par.theta2[0]) else tt[j]
-                                   for j in range(m.p)])
+    in_theta1 = set().union(*map(set, par.theta1))
+    th38 = se.DenseMatrix(m.p, 1, [th[j] if j in in_theta1 else tt[j] for j in range(m.p)])
     W38 = expand_matrix(m.Wbar * th38)
+    F1Wt = m.F1(z_param) * Wt                    # F1 of (58) with the true depths W2Θ2i
     for r in range(2 * n):
         i = r // 2
         lhs43.append(m.numerators[i][r % 2] / m.z[i] - m.s.p_hat[r])
-        rhs43.append(Wt[r] / z_param[i])
+        rhs43.append(F1Wt[r])
         rhs38p.append(W38[r] / z_param[i])
         # multiply by z_i ẑ_i and put p̂ = n̂/ẑ
         cleared43.append(se.expand(zh[i] * m.numerators[i][r % 2] - m.z[i] * nh[i][r % 2])

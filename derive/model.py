@@ -217,3 +217,16 @@ class Model:
                  for r in range(2 * self.n_points)]
         G = jacobian_nu(se.DenseMatrix(2 * self.n_points, 1, rates), self.s)
         return G, [se.expand(z_th[r // 2]) for r in range(2 * self.n_points)]
+
+    def control_factor(self, theta_hat: se.DenseMatrix) -> se.DenseMatrix:
+        """Π̂_νᵀ e, so that the control law (27) is u = −k J_rᵀ Π̂_νᵀ e with Π̂ = Π̂_ν J_r."""
+        return expand_matrix(self.Pi_nu_of(theta_hat).T * self.e)
+
+    def update_regressor(self, theta_hat: se.DenseMatrix, alpha: se.Basic) -> se.DenseMatrix:
+        """α W̄ᵀ p̃ + W3ᵀ e of (44) before Γ and Proj, with p̃ = p − p̂(Θ̂) (eq. 36)."""
+        nh, zh = self.predicted(theta_hat)
+        p_hat = {self.s.p_hat[r]: nh[r // 2][r % 2] / zh[r // 2] for r in range(2 * self.n_points)}
+        p_tilde = se.DenseMatrix(2 * self.n_points, 1,
+                                 [self.s.p[r] - p_hat[self.s.p_hat[r]] for r in range(2 * self.n_points)])
+        Wbar = self.Wbar.subs(p_hat)
+        return alpha * Wbar.T * p_tilde + self.W3.T * self.e

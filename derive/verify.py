@@ -47,12 +47,19 @@ def relative_residual(lhs: np.ndarray, rhs: np.ndarray) -> float:
 
 
 def prove(ident: Identity, engine: str = "symengine") -> bool:
-    """Symbolic proof: the cleared difference expands to zero."""
+    """Symbolic proof: every cleared difference expands to zero in the chosen engine."""
     if engine == "sympy":
         import sympy
-        return all(sympy.expand(sympy.sympify(e._sympy_() if hasattr(e, "_sympy_") else e)) == 0
-                   for e in ident.cleared)
-    return all(se.expand(e) == 0 for e in ident.cleared)
+
+        def zero(e) -> bool:
+            if isinstance(e, tuple):
+                a, b = (sympy.sympify(v) for v in e)
+                return sympy.expand(a - b) == 0
+            return sympy.expand(sympy.sympify(e)) == 0
+    else:
+        def zero(e) -> bool:
+            return se.expand(e[0] - e[1] if isinstance(e, tuple) else e) == 0
+    return all(zero(e) for e in ident.cleared)
 
 
 def _expected(ident: Identity) -> str:

@@ -167,7 +167,7 @@ class HealthMonitor:
         if not self.stability_number <= limit:
             self.event(0.0, "gain_above_stability_limit",
                        f"{what} = {self.stability_number:.3g} exceeds the {method} stability "
-                       f"limit {limit} at t = 0: expect divergence (lower the gain or dt)",
+                       f"limit {limit} at t = 0: the discrete loop may diverge (lower the gain or dt)",
                        value=self.stability_number, limit=limit)
         self.alpha = alpha
         zmax = float(np.max(z0))

@@ -417,10 +417,11 @@ class Simulation:
                 L_s[i] = info["scale"]
                 pa = info["proj_active"]
                 L_pa[i] = pa
-                done[0] = i + 1
                 rms = sqrt(float(e2.sum()) / N)
                 u_inf = max(map(abs, u.tolist()))
-                if sample(t, p, z, rms, u, u_inf, V, isfinite(float(q.sum())), pa) is not None:
+                stop = sample(t, p, z, rms, u, u_inf, V, isfinite(float(q.sum())), pa)
+                done[0] = i + 1  # a sample counts once it has been checked
+                if stop is not None:
                     return state, False
                 if i % period == 0:
                     if not isfinite(float(state.Gamma.sum())):
@@ -469,8 +470,9 @@ class Simulation:
                     return q, False
             assert info is not None
             self._record(log, i, t, q, info, th, math.nan)
+            stop = self._check(i, t, q, info, th, None)
             done[0] = i + 1
-            if self._check(i, t, q, info, th, None) is not None:
+            if stop is not None:
                 return q, False
             if i % period == 0:
                 self._periodic(t, q, info["p"], th, info["z"], ibvs=True)

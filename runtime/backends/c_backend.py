@@ -106,7 +106,12 @@ class CClosedLoop:
         lib, pre = be.lib, be.prefix
         for fn in ("work_size", "iwork_size"):
             getattr(lib, f"{pre}_{fn}").restype = ct.c_int
-        self.work = np.zeros(getattr(lib, f"{pre}_work_size")())
+        size = getattr(lib, f"{pre}_work_size")()
+        if size != kern["work_size"]:
+            raise BackendError(f"{be.library_path}: kernel work size {size} differs from the manifest's "
+                               f"{kern['work_size']}: the library or the manifest is stale; run "
+                               f"`vsgen derive` and delete {be.library_path}")
+        self.work = np.zeros(size)
         self.iwork = np.zeros(getattr(lib, f"{pre}_iwork_size")(), dtype=np.int64)
         self.params = np.concatenate([
             np.asarray(A_bar, float).ravel(order="F"), np.asarray(R_c, float).ravel(order="F"),

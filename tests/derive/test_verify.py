@@ -255,7 +255,8 @@ def test_broken_identity_makes_verify_fail(monkeypatch, capsys):
             if ident.key == "W3":               # Πu = W3Θ with its first row perturbed by 1 %
                 bump = ident.rhs[0] * se.Rational(1, 100)
                 ident.rhs = [ident.rhs[0] + bump] + list(ident.rhs[1:])
-                ident.cleared = [se.expand(ident.cleared[0] - bump)] + list(ident.cleared[1:])
+                a, b = ident.cleared[0]
+                ident.cleared = [(a, b + bump)] + list(ident.cleared[1:])
         return out
 
     monkeypatch.setattr(verify, "identities", broken)
@@ -301,8 +302,10 @@ def test_sympy_proofs_agree_with_symengine(idents, name, keys):
 def test_sympy_proof_rejects_a_false_identity(idents):
     for key in ("W3", "z", "B1"):
         ident = idents["camera_in_hand"][key]
-        wrong = dataclasses.replace(ident, cleared=[ident.cleared[0] + se.Symbol("pc1") ** 2]
-                                    + list(ident.cleared[1:]))
+        first = ident.cleared[0]
+        bad = se.Symbol("pc1") ** 2
+        first = (first[0] + bad, first[1]) if isinstance(first, tuple) else first + bad
+        wrong = dataclasses.replace(ident, cleared=[first] + list(ident.cleared[1:]))
         assert verify.prove(wrong, engine="sympy") is False, key
         assert verify.prove(wrong, engine="symengine") is False, key
 

@@ -1,0 +1,792 @@
+"""``vsgen bench``: every performance figure of the project, measured in one run.
+
+Each figure is the median over repeats with its spread (min, p25, p75, number of samples);
+ratios between routes are taken from medians of the SAME run, so that the noise of a shared
+machine cancels as far as it can. With ``--json`` the figures go to stdout as one JSON object
+(the table to stderr); without it the table goes to stdout.
+
+Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
+
+* ``derive_s``: ``vsgen.derive.emit.generate(tmpdir)`` (derivation + emission of generated/);
+  ``verify_s``: ``vsgen.derive.verify.run()``.
+* ``compile_s``: the generated C of camera_in_hand compiled by ``backends.compile.library`` with
+  ``-std=c99 -O2 -fPIC -shared`` into a fresh VSGEN_CACHE (so it really compiles);
+  ``compile_default_s`` the same with the runtime's default flags (``compile.CFLAGS``).
+* ``c_step_us``: ``<prefix>_controller_step`` in a C timing loop (a small program written and
+  compiled here, linked against the very library the C backend loads; median of batches of
+  10000 calls); ``c_core_us``: the CasADi-generated ``<prefix>_core`` in the same program;
+  ``c_rhs_us``, ``c_sim_step_us`` likewise (the full vector field, one RK4 step);
+  ``c_step_minus_core_us`` = c_step_us − c_core_us estimates the Γ algebra. ``c_step_O2_us`` / ``c_core_O2_us``: the same against the -O2 library of
+  the compile section. ``c_step_ctypes_us``: controller_step through ctypes from Python;
+  ``ctypes_overhead_us``: ``<prefix>_work_size()`` through ctypes (a trivial call).
+* ``casadi_step_us`` / ``numpy_step_us`` (and ``c_api_step_us``): the same step from Python on
+  a backend's public API: control + predict + saturation + regressors + numpy
+  ``closed_loop.update_terms``. Ratios ``casadi_over_c``, ``numpy_over_c`` (over ``c_step_us``).
+* ``sim_c_s``, ``sim_casadi_s``, ``sim_numpy_s``: S1 for 10 s at 1 kHz, RK4, full adaptation
+  (``vsgen.runtime.simulate``; backend loaded beforehand). Slow routes run a shorter horizon and
+  are extrapolated linearly in the number of steps (setup + run × T/horizon): ``sim_extrapolated``
+  says which and by how much. Ratios ``sim_casadi_over_c``, ``sim_numpy_over_c``.
+* ``sweep_runs_per_min``: ``vsgen sweep S1`` throughput, when ``vsgen.runtime.sweep`` exists.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes as ct
+import gc
+import importlib
+import importlib.util
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+SECTIONS = ("derive", "compile", "step", "sim", "sweep")
+CONFIG = "camera_in_hand"
+SCENARIO = "S1"
+O2_FLAGS = ["-std=c99", "-O2", "-fPIC", "-shared"]
+SIM_T = 10.0
+
+# the issues' targets: key -> (operator, limit)
+TARGETS = {
+    "c_step_us": ("<=", 20.0),
+    "c_core_us": ("<=", 3.0),
+    "ctypes_overhead_us": ("<=", 3.0),
+    "compile_s": ("<=", 30.0),
+    "sim_c_s": ("<=", 1.0),
+    "sweep_runs_per_min": (">=", 40.0),   # 200 runs of S1 (10 s) in <= 5 min
+}
+
+UNITS = {"_s": "s", "_us": "us", "_per_min": "1/min"}
+
+DP = ct.POINTER(ct.c_double)
+LP = ct.POINTER(ct.c_longlong)
+
+
+def _log(msg: str) -> None:
+    print(f"vsgen bench: {msg}", file=sys.stderr, flush=True)
+
+
+def _unit(key: str) -> str:
+    for suffix, unit in UNITS.items():
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+def spread(samples: list[float]) -> dict[str, float]:
+    """Median, min, p25, p75 and n of ``samples``."""
+    a = np.asarray(samples, dtype=float)
+    p25, med, p75 = np.percentile(a, [25, 50, 75])
+    return {"median": float(med), "min": float(a.min()), "p25": float(p25), "p75": float(p75),
+            "n": int(a.size)}
+
+
+@contextlib.contextmanager
+def _env(name: str, value: str) -> Iterator[None]:
+    old = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old
+
+
+@contextlib.contextmanager
+def _no_gc() -> Iterator[None]:
+    was = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def time_per_call(fn: Callable[[], Any], batches: int, batch_s: float,
+                  n_inner: int | None = None) -> list[float]:
+    """Per-call time in µs of ``fn()``, one sample per batch; a batch lasts about ``batch_s``
+    unless ``n_inner`` fixes its number of calls."""
+    for _ in range(3):
+        fn()
+    if n_inner is None:
+        n, t = 0, time.perf_counter()
+        while time.perf_counter() - t < min(batch_s, 0.05) or n < 3:
+            fn()
+            n += 1
+        per = (time.perf_counter() - t) / n
+        n_inner = max(1, int(batch_s / per))
+    out = []
+    rng = range(n_inner)
+    with _no_gc():
+        for _ in range(batches):
+            t0 = time.perf_counter()
+            for _ in rng:
+                fn()
+            out.append((time.perf_counter() - t0) / n_inner * 1e6)
+    return out
+
+
+# ---------------------------------------------------------------- machine
+def machine(cc: str | None) -> dict[str, Any]:
+    cpu = None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cpu = cpu or platform.processor() or platform.machine()
+    info: dict[str, Any] = {
+        "platform": platform.platform(), "machine": platform.machine(), "cpu": cpu,
+        "cores": os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "python": platform.python_version(), "python_implementation": platform.python_implementation(),
+    }
+    for mod in ("numpy", "casadi"):
+        try:
+            info[mod] = importlib.import_module(mod).__version__
+        except Exception as exc:  # noqa: BLE001
+            info[mod] = f"unavailable ({exc})"
+    if cc:
+        try:
+            v = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+            info["compiler"] = f"{cc}: {v.splitlines()[0] if v else '?'}"
+        except OSError as exc:
+            info["compiler"] = f"{cc}: {exc}"
+    else:
+        info["compiler"] = "none found"
+    from .backends.compile import CFLAGS
+    info["flags_default"] = " ".join(CFLAGS)
+    info["flags_O2"] = " ".join(O2_FLAGS)
+    with contextlib.suppress(OSError, AttributeError):
+        info["loadavg_start"] = [round(x, 2) for x in os.getloadavg()]
+    return info
+
+
+# ---------------------------------------------------------------- the C timing program
+TIMING_C = r"""/* vsgen bench: a timing loop over the generated kernel (written by vsgen bench). */
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include "@P@_kernel.h"
+#include "@P@_functions.h"
+
+#define P @P@_P
+#define NR @P@_NR
+#define NPTS @P@_N
+#define NX @P@_N_STATE
+#define NPAR @P@_N_PARAMS
+#define NINFO @P@_N_INFO
+
+static double now_s(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+int main(int argc, char** argv) {
+  const size_t n_in = 9 + 3 + 36 + NR + NR + P + (size_t)P * P + 3 + NX + NPAR;
+  double *buf, *R, *xr, *J, *p, *pd, *th, *G, *x, *par, k, alpha, umax;
+  double *work, *cw, *nz, *Gd, *xn, u[6], ph[NR], zh[NPTS], td[P], info[NINFO], sink = 0.0;
+  long long *iwork, *ciw, sz_arg, sz_res, sz_iw, sz_w;
+  const double** carg;
+  double** cres;
+  long n_inner, n_batch, b, i;
+  int mode;
+  FILE* f;
+  if (argc != 5) {
+    fprintf(stderr, "usage: %s step|core|rhs|sim n_inner n_batches inputs.bin\n", argv[0]);
+    return 2;
+  }
+  if (!strcmp(argv[1], "step")) mode = 0;
+  else if (!strcmp(argv[1], "core")) mode = 1;
+  else if (!strcmp(argv[1], "rhs")) mode = 3;
+  else if (!strcmp(argv[1], "sim")) mode = 4;
+  else { fprintf(stderr, "unknown mode %s\n", argv[1]); return 2; }
+  n_inner = atol(argv[2]);
+  n_batch = atol(argv[3]);
+  buf = malloc(n_in * sizeof(double));
+  f = fopen(argv[4], "rb");
+  if (!buf || !f || fread(buf, sizeof(double), n_in, f) != n_in) {
+    fprintf(stderr, "cannot read %lu doubles from %s\n", (unsigned long)n_in, argv[4]);
+    return 2;
+  }
+  fclose(f);
+  R = buf; xr = R + 9; J = xr + 3; p = J + 36; pd = p + NR; th = pd + NR; G = th + P;
+  k = G[(size_t)P * P]; alpha = G[(size_t)P * P + 1]; umax = G[(size_t)P * P + 2];
+  x = G + (size_t)P * P + 3; par = x + NX;
+  work = calloc((size_t)@P@_work_size(), sizeof(double));
+  iwork = calloc((size_t)@P@_iwork_size(), sizeof(long long));
+  @P@_core_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  carg = calloc((size_t)(sz_arg > 7 ? sz_arg : 7), sizeof(double*));
+  cres = calloc((size_t)(sz_res > 6 ? sz_res : 6), sizeof(double*));
+  cw = calloc((size_t)(sz_w > 1 ? sz_w : 1), sizeof(double));
+  ciw = calloc((size_t)(sz_iw > 1 ? sz_iw : 1), sizeof(long long));
+  nz = calloc(3 * (size_t)NR * P, sizeof(double));
+  Gd = calloc((size_t)P * P, sizeof(double));
+  xn = calloc((size_t)NX, sizeof(double));
+  if (!work || !iwork || !carg || !cres || !cw || !ciw || !nz || !Gd || !xn) return 3;
+  carg[0] = R; carg[1] = xr; carg[2] = J; carg[3] = p; carg[4] = pd; carg[5] = th; carg[6] = &k;
+  cres[0] = u; cres[1] = ph; cres[2] = zh; cres[3] = nz; cres[4] = nz + NR * P;
+  cres[5] = nz + 2 * NR * P;
+  {
+    for (b = 0; b < n_batch; ++b) {
+      double t0 = now_s(), t1;
+      switch (mode) {
+        case 0:
+          for (i = 0; i < n_inner; ++i)
+            @P@_controller_step(R, xr, J, p, pd, th, G, k, alpha, umax, u, ph, zh, td, Gd, work,
+                                iwork);
+          break;
+        case 1:
+          for (i = 0; i < n_inner; ++i) @P@_core(carg, cres, ciw, cw, 0);
+          break;
+        case 3:
+          for (i = 0; i < n_inner; ++i) @P@_rhs(x, par, xn, info, work, iwork);
+          break;
+        default:
+          for (i = 0; i < n_inner; ++i) @P@_sim_step(x, par, 1e-3, 0, xn, info, work, iwork);
+      }
+      t1 = now_s();
+      sink += u[0] + td[0] + Gd[1] + xn[7];
+      printf("%.9g\n", (t1 - t0) * 1e6 / (double)n_inner);
+    }
+  }
+  if (mode == 1) {
+    @P@_core(carg, cres, ciw, cw, 0);
+    printf("cu");
+    for (i = 0; i < 6; ++i) printf(" %.17g", u[i]);
+    printf("\ncp");
+    for (i = 0; i < NR; ++i) printf(" %.17g", ph[i]);
+    printf("\n");
+  }
+  if (mode == 0) {
+    @P@_controller_step(R, xr, J, p, pd, th, G, k, alpha, umax, u, ph, zh, td, Gd, work, iwork);
+    printf("u");
+    for (i = 0; i < 6; ++i) printf(" %.17g", u[i]);
+    printf("\ntd");
+    for (i = 0; i < P; ++i) printf(" %.17g", td[i]);
+    printf("\n");
+  }
+  fprintf(stderr, "sink %g\n", sink);
+  return 0;
+}
+"""
+
+
+class TimingProgram:
+    """The C timing loop, built against one compiled library of the generated sources."""
+
+    def __init__(self, folder: Path, prefix: str, library: Path, build: Path, name: str):
+        from .backends.compile import compiler
+        cc = compiler()
+        src = build / "vsgen_bench_timing.c"
+        src.write_text(TIMING_C.replace("@P@", prefix))
+        self.exe = build / f"vsgen_bench_timing_{name}"
+        self.library = library
+        cmd = [cc, "-std=c99", "-O2", "-Wall", f"-I{folder}", str(src), str(library.resolve()),
+               f"-Wl,-rpath,{library.resolve().parent}", "-lm", "-o", str(self.exe)]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"building the timing program failed ({' '.join(cmd)}):\n"
+                               f"{proc.stderr[-3000:]}")
+        self.cmd = " ".join(cmd)
+
+    def run(self, mode: str, n_inner: int, batches: int, inputs: Path) -> tuple[list[float], dict]:
+        proc = subprocess.run([str(self.exe), mode, str(n_inner), str(batches), str(inputs)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"timing program ({mode}) failed with code {proc.returncode}: "
+                               f"{proc.stderr[-2000:]}")
+        samples, extra = [], {}
+        for line in proc.stdout.splitlines():
+            parts = line.split()
+            if not parts:
+                continue
+            if parts[0] in ("u", "td", "cu", "cp"):
+                extra[parts[0]] = np.array([float(v) for v in parts[1:]])
+            else:
+                samples.append(float(parts[0]))
+        return samples, extra
+
+
+# ---------------------------------------------------------------- the bench
+class Bench:
+    def __init__(self, quick: bool, repeat: int | None, only: list[str], tmp: Path):
+        self.quick = quick
+        self.repeat = repeat if repeat is not None else (1 if quick else 3)
+        self.batches = max(3, 3 * self.repeat) if repeat is not None else (3 if quick else 9)
+        self.only = only
+        self.tmp = tmp
+        self.stats: dict[str, dict[str, Any]] = {}
+        self.ratios: dict[str, float] = {}
+        self.extra: dict[str, Any] = {}
+        self.notes: list[str] = []
+        self.o2_library: Path | None = None
+
+    # -- bookkeeping ----------------------------------------------------------------------
+    def record(self, key: str, samples: list[float], note: str = "") -> None:
+        st = spread(samples)
+        st["unit"] = _unit(key)
+        if note:
+            st["note"] = note
+        self.stats[key] = st
+
+    def median(self, key: str) -> float | None:
+        st = self.stats.get(key)
+        return None if st is None else st["median"]
+
+    def ratio(self, name: str, num: str, den: str) -> None:
+        a, b = self.median(num), self.median(den)
+        if a is not None and b is not None and b > 0:
+            self.ratios[name] = a / b
+
+    # -- derive -----------------------------------------------------------------------------
+    def derive(self) -> None:
+        from vsgen.derive import emit, verify
+        samples = []
+        for r in range(self.repeat):
+            _log(f"derive {r + 1}/{self.repeat}: emit.generate(tmpdir)")
+            with tempfile.TemporaryDirectory(prefix="vsgen-bench-derive-", dir=self.tmp) as d:
+                t0 = time.perf_counter()
+                emit.generate(Path(d) / "generated")
+                samples.append(time.perf_counter() - t0)
+        self.record("derive_s", samples, "vsgen.derive.emit.generate(tmpdir), both configurations")
+        samples = []
+        for r in range(self.repeat):
+            _log(f"verify {r + 1}/{self.repeat}: verify.run()")
+            t0 = time.perf_counter()
+            results, _ = verify.run()
+            samples.append(time.perf_counter() - t0)
+        failed = [r.identity for r in results if not r.passed]
+        self.extra["verify_checks"] = len(results)
+        self.extra["verify_failed"] = len(failed)
+        if failed:
+            self.notes.append(f"verify: {len(failed)} check(s) FAILED: {', '.join(failed[:5])}")
+        self.record("verify_s", samples, f"vsgen.derive.verify.run(), {len(results)} checks")
+
+    # -- compile ----------------------------------------------------------------------------
+    def _sources(self):
+        from .backends import load_manifest
+        man = load_manifest()
+        spec = man.config(CONFIG)
+        folder = man.root / CONFIG
+        return [folder / s for s in spec["c_sources"]], folder, spec["c_prefix"]
+
+    def compile(self) -> None:
+        from .backends.compile import CFLAGS, library
+        sources, folder, prefix = self._sources()
+        o2, default = [], []
+        for r in range(self.repeat):
+            for flags, out in ((O2_FLAGS, o2), (CFLAGS, default)):
+                _log(f"compile {r + 1}/{self.repeat}: {' '.join(flags)}")
+                with tempfile.TemporaryDirectory(prefix="vsgen-bench-cache-", dir=self.tmp) as cache:
+                    with _env("VSGEN_CACHE", cache):
+                        t0 = time.perf_counter()
+                        lib = library(sources, folder, prefix, list(flags))
+                        out.append(time.perf_counter() - t0)
+                    if flags is O2_FLAGS and r == self.repeat - 1:
+                        keep = self.tmp / "libO2.so"
+                        shutil.copy2(lib, keep)
+                        self.o2_library = keep
+        self.record("compile_s", o2, f"{CONFIG}, {' '.join(O2_FLAGS)}, fresh cache")
+        self.record("compile_default_s", default, f"{CONFIG}, runtime default flags, fresh cache")
+        self.ratio("compile_default_over_O2", "compile_default_s", "compile_s")
+
+    # -- controller step ----------------------------------------------------------------------
+    def _s1_state(self, be) -> dict[str, Any]:
+        """A representative S1 state (0.2 s into the run, Γ dense) and the step's inputs."""
+        from . import scenario as sc
+        s = sc.load(SCENARIO)
+        ctl = s.controller
+        try:
+            from .simulate import Simulation
+            sim = Simulation(s, backend=be)
+            th0, G0, alpha = sim.theta_hat0, np.diag(sim.gamma0_diag), float(sim.alpha)
+            rule = f"Γ(0) by the scenario's rule ({ctl.gamma0}), α = {alpha:g} (Simulation)"
+        except ImportError as exc:
+            th0 = be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat)
+            G0 = 1e-6 * np.eye(be.p)
+            alpha = float(ctl.alpha) if ctl.alpha != "auto" else 11.0
+            rule = f"Γ(0) = 1e-6·I (vsgen.runtime.simulate not importable: {exc})"
+        loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, alpha,
+                              ctl.epsilon, ctl.u_max)
+        state = loop.initial_state(s.q0, th0, G0)
+        for _ in range(200):
+            state, _info = loop.step(state, s.integrator.dt)
+        q = state.q.copy()
+        R, x = be.fkine(q, s.dh)
+        J = be.jacob0(q, s.dh)
+        p, _z = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R, x)
+        return {"R": np.asarray(R, float), "x": np.asarray(x, float), "J": np.asarray(J, float),
+                "p": np.asarray(p, float), "p_d": np.asarray(s.p_d, float),
+                "th": state.theta_hat.copy(), "G": state.Gamma.copy(), "k": float(ctl.k),
+                "alpha": alpha, "u_max": float(ctl.u_max), "x_state": state.x.copy(),
+                "params": loop.params.copy(), "rule": rule, "scenario": s, "loop_alpha": alpha}
+
+    def step(self) -> None:
+        from .backends import load_backend
+        from .backends.closed_loop import update_terms
+        _log("step: loading the C backend (compiles into the user cache if needed)")
+        t0 = time.perf_counter()
+        be = load_backend(CONFIG, "c")
+        self.extra["c_backend_load_s"] = time.perf_counter() - t0
+        self.extra["c_library"] = str(be.library_path)
+        st = self._s1_state(be)
+        self.extra["step_state"] = f"S1 after 200 RK4 steps (t = 0.2 s); {st['rule']}"
+        P, prefix = be.p, be.prefix
+        F = lambda a: np.ascontiguousarray(np.asarray(a, float).ravel(order="F"))  # noqa: E731
+        R, x, J, p, pd, th, G = (F(st[n]) for n in ("R", "x", "J", "p", "p_d", "th", "G"))
+        k, alpha, umax = st["k"], st["alpha"], st["u_max"]
+
+        # inputs file of the C program
+        inputs = self.tmp / "step_inputs.bin"
+        np.concatenate([R, x, J, p, pd, th, G, [k, alpha, umax], st["x_state"],
+                        st["params"]]).astype(np.float64).tofile(inputs)
+        _sources, folder, _ = self._sources()
+        scale = 20 if self.quick else 1
+        counts = {"step": 10000, "core": 10000, "rhs": 2000, "sim": 1000}
+        progs = {"default": TimingProgram(folder, prefix, be.library_path, self.tmp, "default")}
+        if self.o2_library is not None:
+            progs["O2"] = TimingProgram(folder, prefix, self.o2_library, self.tmp, "O2")
+        self.extra["c_timing_program"] = progs["default"].cmd
+        c_out: dict[str, Any] = {}
+        keys = {"step": "c_step_us", "core": "c_core_us", "rhs": "c_rhs_us",
+                "sim": "c_sim_step_us"}
+        for mode, key in keys.items():
+            for lib_name, prog in progs.items():
+                if lib_name == "O2" and mode not in ("step", "core"):
+                    continue
+                n = max(50, counts[mode] // scale)
+                _log(f"step: C timing program, {mode} ({lib_name} flags), {self.batches} x {n} calls")
+                samples, extra = prog.run(mode, n, self.batches, inputs)
+                name = key if lib_name == "default" else key.replace("_us", "_O2_us")
+                self.record(name, samples, f"C loop of {n} calls, {lib_name} flags")
+                if lib_name == "default":
+                    c_out.update(extra)
+
+        # ctypes: the same entry point, and a trivial call
+        lib = be.lib
+        proto = ct.CFUNCTYPE(ct.c_int, *([DP] * 7 + [ct.c_double] * 3 + [DP] * 6 + [LP]))
+        f = proto((f"{prefix}_controller_step", lib))
+        work = np.zeros(ct.CFUNCTYPE(ct.c_int)((f"{prefix}_work_size", lib))())
+        iwork = np.zeros(max(1, ct.CFUNCTYPE(ct.c_int)((f"{prefix}_iwork_size", lib))()), np.int64)
+        u, ph, zh, td, Gd = np.zeros(6), np.zeros(2 * be.n_points), np.zeros(be.n_points), \
+            np.zeros(P), np.zeros(P * P)
+        ptr = lambda a: a.ctypes.data_as(DP)  # noqa: E731
+        args = (ptr(R), ptr(x), ptr(J), ptr(p), ptr(pd), ptr(th), ptr(G), k, alpha, umax,
+                ptr(u), ptr(ph), ptr(zh), ptr(td), ptr(Gd), ptr(work), iwork.ctypes.data_as(LP))
+        _log("step: controller_step through ctypes")
+        self.record("c_step_ctypes_us", time_per_call(lambda: f(*args), self.batches,
+                                                      0.01 if self.quick else 0.2),
+                    "ctypes call of controller_step, preallocated buffers")
+        trivial = ct.CFUNCTYPE(ct.c_int)((f"{prefix}_work_size", lib))
+        self.record("ctypes_overhead_us", time_per_call(trivial, self.batches,
+                                                        0.005 if self.quick else 0.1),
+                    f"ctypes call of {prefix}_work_size() (includes the Python loop)")
+        if "c_step_us" in self.stats and "c_core_us" in self.stats:
+            self.extra["c_step_minus_core_us"] = self.median("c_step_us") - self.median("c_core_us")
+        u_c, td_c = u.copy(), td.copy()
+        if "u" in c_out:
+            d = max(_rel(c_out["u"], u_c), _rel(c_out["td"], td_c))
+            self.extra["agreement_c_program_vs_ctypes"] = d
+        if "cu" in c_out:   # the timed core computes what the backend's core does
+            cu, cp = be.call("core", st["R"], st["x"], st["J"], st["p"], st["p_d"], st["th"], k)[:2]
+            self.extra["agreement_c_core_vs_backend"] = max(_rel(c_out["cu"], cu),
+                                                            _rel(c_out["cp"], cp))
+
+        # Python routes on the public API
+        Rm, xm, Jm, pm, pdm = st["R"], st["x"], st["J"], st["p"], st["p_d"]
+        thm, Gm = st["th"], st["G"]
+
+        def route(b):
+            def one():
+                uu = b.control(Rm, xm, Jm, pm, pdm, thm, k)
+                p_hat, _z_hat = b.predict(Rm, xm, thm)
+                m = float(np.max(np.abs(uu)))
+                if umax > 0 and m > umax:
+                    uu = uu * (umax / m)
+                W3, Wbar = b.regressors(Rm, xm, Jm, uu, pm, pdm, p_hat)
+                return uu, update_terms(Gm, np.asarray(W3), np.asarray(Wbar), pm - pdm,
+                                        pm - p_hat, alpha)
+            return one
+
+        for name in ("casadi", "numpy", "c"):
+            key = f"{name}_step_us" if name != "c" else "c_api_step_us"
+            try:
+                b = be if name == "c" else load_backend(CONFIG, name)
+            except Exception as exc:  # noqa: BLE001
+                self.notes.append(f"{key}: backend {name} unavailable: {exc}")
+                continue
+            fn = route(b)
+            uu, (tdd, _g, _gi) = fn()
+            self.extra[f"agreement_{name}_vs_c"] = max(_rel(uu, u_c), _rel(tdd, td_c))
+            _log(f"step: {name} backend from Python")
+            self.record(key, time_per_call(fn, self.batches, 0.02 if self.quick else 0.3),
+                        f"{name}: control + predict + regressors + numpy update_terms")
+        self.ratio("casadi_over_c", "casadi_step_us", "c_step_us")
+        self.ratio("numpy_over_c", "numpy_step_us", "c_step_us")
+        self.ratio("casadi_over_c_ctypes", "casadi_step_us", "c_step_ctypes_us")
+        self.ratio("numpy_over_c_ctypes", "numpy_step_us", "c_step_ctypes_us")
+        self.ratio("c_ctypes_over_c", "c_step_ctypes_us", "c_step_us")
+        self.ratio("c_step_O2_over_default", "c_step_O2_us", "c_step_us")
+        self.ratio("c_core_O2_over_default", "c_core_O2_us", "c_core_us")
+        # the ctypes closed-loop step (one RK4 step through CClosedLoop.step)
+        loop_be = be.closed_loop(st["scenario"].A_bar, st["scenario"].R_c, st["scenario"].p_c,
+                                 st["scenario"].x_p, st["scenario"].dh, st["scenario"].p_d, k,
+                                 alpha, st["scenario"].controller.epsilon, umax)
+        from .backends.base import ClosedLoopState
+        state = ClosedLoopState(st["x_state"].copy(), P)
+        _log("step: CClosedLoop.step (one RK4 step through ctypes)")
+        self.record("c_sim_step_ctypes_us",
+                    time_per_call(lambda: loop_be.step(state, 1e-3), self.batches,
+                                  0.02 if self.quick else 0.3),
+                    "CClosedLoop.step: RK4 step in C + Python wrapping")
+
+    # -- simulation ---------------------------------------------------------------------------
+    def sim(self) -> None:
+        from . import scenario as sc
+        from .backends import load_backend
+        s = sc.load(SCENARIO)
+        T = float(s.integrator.T)
+        try:
+            from .simulate import Simulation
+            driver = "vsgen.runtime.simulate.Simulation(...).run()"
+        except ImportError as exc:
+            Simulation = None  # noqa: N806
+            driver = f"closed loop driven directly (simulate not importable: {exc}); Γ(0) = 1e-6·I"
+        self.extra["sim_driver"] = driver
+        horizons = {"c": 0.5 if self.quick else T,
+                    "casadi": 0.05 if self.quick else 0.5,
+                    "numpy": 0.05 if self.quick else 0.5}
+        extrapolated: dict[str, Any] = {}
+        for route, h in horizons.items():
+            try:
+                be = load_backend(CONFIG, route)
+            except Exception as exc:  # noqa: BLE001
+                self.notes.append(f"sim_{route}_s: backend unavailable: {exc}")
+                continue
+            s_h = s if h == T else sc.replace(s, integrator__T=h)
+            factor = T / h
+            samples, status = [], None
+            for r in range(self.repeat):
+                _log(f"sim {route} {r + 1}/{self.repeat}: S1, {h:g} s of {T:g} s")
+                if Simulation is not None:
+                    t0 = time.perf_counter()
+                    simu = Simulation(s_h, backend=be)
+                    t1 = time.perf_counter()
+                    res = simu.run()
+                    t2 = time.perf_counter()
+                    status = res.summary.get("status")
+                    n_steps = simu.n_steps
+                else:
+                    t0, t1, t2, n_steps = self._drive(be, s_h)
+                samples.append((t1 - t0) + (t2 - t1) * factor)
+            self.extra[f"sim_{route}_status"] = status
+            self.extra[f"sim_{route}_steps_run"] = n_steps
+            note = f"S1 {T:g} s at dt = {s.integrator.dt:g}, {s.integrator.method}"
+            if factor != 1.0:
+                extrapolated[route] = {"horizon_s": h, "factor": factor,
+                                       "rule": "setup + run time × T/horizon"}
+                note += f" (extrapolated ×{factor:g} from {h:g} s)"
+            self.record(f"sim_{route}_s", samples, note)
+        self.extra["sim_extrapolated"] = extrapolated or False
+        self.ratio("sim_casadi_over_c", "sim_casadi_s", "sim_c_s")
+        self.ratio("sim_numpy_over_c", "sim_numpy_s", "sim_c_s")
+        if "c_sim_step_us" in self.stats:
+            self.extra["sim_c_kernel_floor_s"] = self.median("c_sim_step_us") * 1e-6 * \
+                round(T / s.integrator.dt)
+
+    @staticmethod
+    def _drive(be, s):
+        ctl = s.controller
+        alpha = float(ctl.alpha) if ctl.alpha != "auto" else 11.0
+        t0 = time.perf_counter()
+        loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, alpha,
+                              ctl.epsilon, ctl.u_max)
+        state = loop.initial_state(s.q0, be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat),
+                                   1e-6 * np.eye(be.p))
+        t1 = time.perf_counter()
+        n = max(1, int(round(s.integrator.T / s.integrator.dt)))
+        for _ in range(n):
+            state, _info = loop.step(state, s.integrator.dt, method=s.integrator.method)
+        return t0, t1, time.perf_counter(), n
+
+    # -- sweep --------------------------------------------------------------------------------
+    def sweep(self) -> None:
+        if importlib.util.find_spec("vsgen.runtime.sweep") is None:
+            self.extra["sweep"] = "skipped: vsgen.runtime.sweep does not exist yet"
+            self.notes.append("sweep_runs_per_min: skipped (vsgen.runtime.sweep does not exist yet)")
+            return
+        runs = 2 if self.quick else 8
+        samples = []
+        for r in range(self.repeat):
+            with tempfile.TemporaryDirectory(prefix="vsgen-bench-sweep-", dir=self.tmp) as d:
+                base = [sys.executable, "-m", "vsgen.runtime.cli", "sweep", SCENARIO,
+                        "--runs", str(runs), "--seed", "1"]
+                _log(f"sweep {r + 1}/{self.repeat}: {runs} runs of S1")
+                t0 = time.perf_counter()
+                proc = subprocess.run(base + ["--out", str(Path(d) / "sweep")], cwd=d,
+                                      capture_output=True, text=True)
+                if proc.returncode == 2 and "--out" in proc.stderr:
+                    t0 = time.perf_counter()
+                    proc = subprocess.run(base, cwd=d, capture_output=True, text=True)
+                wall = time.perf_counter() - t0
+            if proc.returncode != 0:
+                msg = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["?"]
+                self.extra["sweep"] = f"failed (exit {proc.returncode}): {msg[0]}"
+                self.notes.append(f"sweep_runs_per_min: `vsgen sweep` failed: {msg[0]}")
+                return
+            samples.append(runs / wall * 60.0)
+        self.extra["sweep"] = f"`vsgen sweep S1 --runs {runs} --seed 1`, process start included"
+        self.record("sweep_runs_per_min", samples, f"{runs} runs of S1 per campaign, wall clock")
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+# ---------------------------------------------------------------- output
+def _fmt(v: float) -> str:
+    if v == 0 or not math.isfinite(v):
+        return str(v)
+    if abs(v) >= 1000:
+        return f"{v:,.0f}"
+    if abs(v) >= 100:
+        return f"{v:.1f}"
+    if abs(v) >= 1:
+        return f"{v:.3f}"
+    return f"{v:.3g}"
+
+
+def table(result: dict[str, Any]) -> str:
+    lines = ["figure                  median       min       p25       p75    n  unit  target"]
+    for key, st in result["stats"].items():
+        tgt = ""
+        if key in result["targets"]:
+            t = result["targets"][key]
+            tgt = f"{t['op']} {t['limit']:g} {'ok' if t['met'] else 'MISSED'}"
+        lines.append(f"{key:<22} {_fmt(st['median']):>9} {_fmt(st['min']):>9} {_fmt(st['p25']):>9} "
+                     f"{_fmt(st['p75']):>9} {st['n']:>4}  {st['unit']:<5} {tgt}")
+    if result["ratios"]:
+        lines += ["", "ratios (medians of this run)"]
+        lines += [f"  {k:<28} {_fmt(v):>9}" for k, v in result["ratios"].items()]
+    ex = result["extra"]
+    if ex:
+        lines += ["", "details"]
+        for k, v in ex.items():
+            if isinstance(v, float):
+                v = f"{v:.3g}"
+            lines.append(f"  {k}: {v}")
+    lines += ["", "machine"]
+    lines += [f"  {k}: {v}" for k, v in result["machine"].items()]
+    lines += ["", "settings: " + ", ".join(f"{k}={v}" for k, v in result["settings"].items())]
+    if result["notes"]:
+        lines += ["", "notes"] + [f"  - {n}" for n in result["notes"]]
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, repeat: int | None = None, only: list[str] | None = None) -> dict:
+    """Run the chosen sections; the result as one JSON-serialisable dict."""
+    only = list(only or SECTIONS)
+    from .backends.compile import compiler
+    try:
+        cc = compiler()
+    except Exception:  # noqa: BLE001
+        cc = None
+    t_start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="vsgen-bench-") as tmp:
+        b = Bench(quick, repeat, only, Path(tmp))
+        info = machine(cc)
+        for section in SECTIONS:           # fixed order: compile before step (the -O2 library)
+            if section not in only:
+                continue
+            try:
+                getattr(b, section)()
+            except Exception as exc:  # noqa: BLE001 - one failing section must not hide the others
+                b.notes.append(f"section {section} failed: {type(exc).__name__}: {exc}")
+                _log(f"section {section} failed: {exc}")
+    with contextlib.suppress(OSError, AttributeError):
+        info["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+    targets = {}
+    for key, (op, limit) in TARGETS.items():
+        m = b.median(key)
+        if m is not None:
+            targets[key] = {"op": op, "limit": limit,
+                            "met": bool(m <= limit if op == "<=" else m >= limit)}
+    out: dict[str, Any] = {k: st["median"] for k, st in b.stats.items()}
+    out.update(b.ratios)
+    if "sim_extrapolated" in b.extra:
+        out["sim_extrapolated"] = b.extra["sim_extrapolated"]
+    out.update({"stats": b.stats, "ratios": b.ratios, "targets": targets, "extra": b.extra,
+                "machine": info, "notes": b.notes,
+                "settings": {"quick": quick, "repeat": b.repeat, "micro_batches": b.batches,
+                             "only": ",".join(only), "configuration": CONFIG,
+                             "scenario": SCENARIO,
+                             "bench_wall_s": round(time.perf_counter() - t_start, 1)}})
+    return out
+
+
+def _finite(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, np.generic):
+        return _finite(o.item())
+    return o
+
+
+def bench_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="vsgen bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true",
+                    help="print the figures as one JSON object on stdout (the table on stderr)")
+    ap.add_argument("--out", type=Path, help="also write the JSON object to this file")
+    ap.add_argument("--quick", action="store_true",
+                    help="tiny repeat counts and short horizons (a smoke test, not a measurement)")
+    ap.add_argument("--repeat", type=int, metavar="N",
+                    help="repeats of each slow measurement (default 3, --quick 1); the "
+                         "micro-benchmarks take max(3, 3N) batches")
+    ap.add_argument("--only", metavar="LIST", default=",".join(SECTIONS),
+                    help=f"comma-separated sections among {', '.join(SECTIONS)} (default: all)")
+    args = ap.parse_args(argv)
+    only = [s.strip() for s in args.only.split(",") if s.strip()]
+    bad = [s for s in only if s not in SECTIONS]
+    if bad or not only:
+        ap.error(f"--only: unknown section(s) {', '.join(bad) or '(none given)'}; "
+                 f"allowed: {', '.join(SECTIONS)}")
+    if args.repeat is not None and args.repeat < 1:
+        ap.error("--repeat must be >= 1")
+    result = _finite(run(args.quick, args.repeat, only))
+    text = table(result)
+    if args.json:
+        print(text, file=sys.stderr)
+        print(json.dumps(result, indent=2, ensure_ascii=False))
+    else:
+        print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_name(args.out.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=2, ensure_ascii=False) + "\n")
+        os.replace(tmp, args.out)
+    return 1 if any(n.startswith("section ") for n in result["notes"]) else 0

@@ -1,0 +1,273 @@
+"""``vsgen simulate`` and ``vsgen scenario``.
+
+``vsgen simulate [SCENARIO] [options]`` runs one scenario in closed loop and writes a run folder
+(atomically, :class:`~vsgen.runtime.output.RunFolder`):
+
+* ``trajectory.npz``: the logged arrays (:data:`~vsgen.runtime.simulate.TRAJECTORY_KEYS`);
+* ``summary.json``: status, RMS figures, times to 1/0.5/0.1 px, monitors and events;
+* ``scenario.json``: the fully resolved scenario (``Scenario.to_dict()``, ``controller.law`` the
+  controller that ran), plus a ``run`` table (backend, controller, vsgen version) that
+  ``vsgen simulate scenario.json`` ignores, so any run can be repeated from its folder alone;
+* the figures of :func:`~vsgen.runtime.plots.write_figures` (unless ``--no-figures``).
+
+SCENARIO (default S1) is a built-in name (S1, S2), a ``.toml`` input file or a resolved
+``scenario.json`` of an earlier run. Every input is validated before the run starts (a bad one:
+``vsgen simulate: <message>`` on stderr, exit 2). Exit codes: 0 the run finished and was
+written (whatever its status: read ``summary.json``), 1 a backend or internal failure, 2 bad
+input, 130 interrupted (Ctrl-C: the loop stops, everything up to then is written and the folder
+is left as ``<out>.partial`` with a ``PARTIAL`` marker).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence, TextIO
+
+from . import scenario as sc
+from .output import OutputError, RunFolder, default_out_dir
+from .scenario import LAWS, METHODS, Scenario, ScenarioError
+from .simulate import BACKENDS, SimResult, Simulation
+
+__all__ = ["simulate_main", "scenario_main", "format_summary", "load_source", "write_run",
+           "parse_set"]
+
+RUN_KEY = "run"  # extra table of scenario.json, stripped again when it is loaded here
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _UsageError(message)
+
+
+def _parser() -> _Parser:
+    p = _Parser(prog="vsgen simulate", description="Run a scenario in closed loop and write a "
+                "run folder (trajectory.npz, summary.json, scenario.json, figures).")
+    p.add_argument("scenario", nargs="?", default="S1",
+                   help="built-in name (S1, S2), a .toml file, or a scenario.json of an earlier "
+                        "run (default: S1)")
+    p.add_argument("--backend", choices=BACKENDS, default="c",
+                   help="generated code to run on (default: c)")
+    p.add_argument("--controller", choices=LAWS, default=None,
+                   help="control law (default: the scenario's controller.law)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: a new runs/<scenario>-<date>-<time>)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing non-empty output folder once the run has finished")
+    p.add_argument("--T", type=float, default=None, metavar="SECONDS", help="horizon")
+    p.add_argument("--dt", type=float, default=None, help="fixed step (s)")
+    p.add_argument("--method", choices=METHODS, default=None, help="integrator")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a scenario field by its dotted name, e.g. controller.k=4e-4 "
+                        "or start.q0.5=0.8 (VALUE is JSON, else a string); repeatable")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar, and only a one-line summary")
+    return p
+
+
+def parse_set(items: Sequence[str]) -> dict[str, Any]:
+    """``["a.b=1", "c=auto"]`` → ``{"a.b": 1, "c": "auto"}`` (values JSON, else strings)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, raw = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise _UsageError(f"--set needs FIELD=VALUE, got {item!r}")
+        raw = raw.strip()
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[name] = value
+    return out
+
+
+def load_source(source: str) -> Scenario:
+    """A built-in name, a .toml, or a .json (resolved form; its ``run`` table is ignored)."""
+    path = Path(source)
+    if path.suffix.lower() == ".json" and path.is_file():
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ScenarioError("file", f"{str(path)!r} is not valid JSON: {e}") from None
+        if isinstance(data, dict):
+            data.pop(RUN_KEY, None)
+        try:
+            return sc.load(data)
+        except ScenarioError as e:
+            raise ScenarioError(e.field, f"{e.detail} (in {str(path)!r})") from None
+    return sc.load(source)
+
+
+def _fmt_t(x: float | None) -> str:
+    return "never" if x is None else f"{x:.3f} s"
+
+
+def _fmt(x: float | None, unit: str = "", spec: str = ".4g") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) \
+        else f"{x:{spec}}{unit}"
+
+
+def format_summary(summary: dict[str, Any], folder: Path | None = None,
+                   max_events: int = 8) -> str:
+    """The one-screen summary printed at the end of a run."""
+    s = summary
+    ok = "success" if s.get("success") else "NOT a success"
+    lines = [
+        f"{s['scenario']} ({s['configuration']}), controller {s['controller']}, backend "
+        f"{s['backend']}, {s['method']} dt = {s['dt']:g} s, T = {s['T']:g} s",
+        f"status        {s['status']}  ({ok})",
+        f"time to 1 px  {_fmt_t(s['t_1px'])}    to 0.5 px {_fmt_t(s['t_05px'])}    "
+        f"to 0.1 px {_fmt_t(s['t_01px'])}",
+        f"RMS error     {_fmt(s['rms_initial'], ' px')} -> {_fmt(s['rms_final'], ' px')} "
+        f"at t = {s['t_end']:.3f} s  (per point)",
+        f"prediction    {_fmt(s['pred_rms_initial'], ' px')} -> "
+        f"{_fmt(s['pred_rms_final'], ' px')}",
+        f"max |u|       {_fmt(s['max_abs_u'], ' rad/s')}    min z_hat "
+        f"{_fmt(s['min_z_hat'], ' m')}    min z {_fmt(s['min_z'], ' m')}",
+    ]
+    if s.get("v_increases") is not None:
+        lines.append(f"V increases   {s['v_increases']}    projection steps "
+                     f"{s['projection_steps']}    sign flips {s['sign_flips']}")
+    evs = s.get("events") or []
+    counts = s.get("event_counts") or {}
+    if evs:
+        lines.append(f"events        {sum(counts.values()) or len(evs)}: " + ", ".join(
+            f"{k} x{v}" for k, v in sorted(counts.items())))
+        for ev in evs[:max_events]:
+            pt = f" [point {ev['point']}]" if "point" in ev else ""
+            lines.append(f"  t = {ev['time']:7.3f} s  {ev['kind']}{pt}: {ev['detail']}")
+        if len(evs) > max_events:
+            lines.append(f"  ... {len(evs) - max_events} more in summary.json")
+    else:
+        lines.append("events        none")
+    lines.append(f"wall time     {s['wall_s']:.2f} s for {s['steps']} steps")
+    if folder is not None:
+        lines.append(f"output        {folder}")
+    return "\n".join(lines)
+
+
+def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[str]:
+    """Write trajectory.npz, summary.json, scenario.json and the figures into ``rf``.
+
+    Returns problems that did not stop the writing (a figure that failed: the folder is then
+    marked partial by the caller)."""
+    problems: list[str] = []
+    rf.write_npz("trajectory.npz", **result.trajectory)
+    rf.write_json("summary.json", result.summary)
+    d = result.scenario.to_dict()
+    d["controller"]["law"] = result.law
+    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
+    try:
+        ver = version("vsgen")
+    except PackageNotFoundError:
+        ver = "unknown"
+    d[RUN_KEY] = {"backend": result.backend, "controller": result.law, "vsgen": ver,
+                  "status": result.status}
+    rf.write_json("scenario.json", d)
+    if figures and result.trajectory["t"].size:
+        from .plots import write_figures  # noqa: PLC0415 (matplotlib only when drawing)
+        s = result.scenario
+        traj = dict(result.trajectory)
+        if not any(math.isfinite(v) for v in traj["V"].tolist()):
+            traj.pop("V")
+        info = {"p_d": s.p_d, "width": s.width, "height": s.height, "events": result.events,
+                "title": f"{s.name} {result.law}"}
+        try:
+            write_figures(traj, info, rf.partial_path)
+        except Exception as e:  # noqa: BLE001 (a plotting failure must not lose the run)
+            problems.append(f"figures failed: {type(e).__name__}: {e}")
+    return problems
+
+
+def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
+                  stderr: TextIO | None = None) -> int:
+    """``vsgen simulate``; returns the exit code (see the module docstring)."""
+    out, err = stdout or sys.stdout, stderr or sys.stderr
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser()
+    if any(a in ("-h", "--help") for a in argv):
+        out.write(parser.format_help())
+        return 0
+    try:
+        args = parser.parse_args(argv)
+        overrides = parse_set(args.set)
+        for name, val in (("integrator.T", args.T), ("integrator.dt", args.dt),
+                          ("integrator.method", args.method),
+                          ("controller.law", args.controller)):
+            if val is not None:
+                overrides[name] = val
+        scen = load_source(args.scenario)
+        if overrides:
+            scen = sc.with_overrides(scen, overrides)
+        folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
+        rf = RunFolder(folder, force=args.force)
+        sim = Simulation(scen, args.backend)
+    except _UsageError as e:
+        err.write(f"{parser.format_usage()}vsgen simulate: {e}\n")
+        return 2
+    except (ScenarioError, OutputError) as e:
+        err.write(f"vsgen simulate: {e}\n")
+        return 2
+    except Exception as e:  # noqa: BLE001 (backend load/compile failures)
+        name = type(e).__name__
+        if name == "BackendError":
+            err.write(f"vsgen simulate: backend {args.backend!r}: {e}\n")
+            return 1
+        raise
+    progress = not args.quiet and bool(getattr(sys.stderr, "isatty", lambda: False)())
+    try:
+        with rf:
+            result = sim.run(progress=progress)
+            problems = write_run(rf, result, figures=not args.no_figures)
+            if result.status == "interrupted":
+                rf.mark_partial(f"interrupted by the user at t = {result.summary['t_end']:.3f} s "
+                                f"(of {result.summary['T']:g} s); everything up to then is here")
+            elif problems:
+                rf.mark_partial("; ".join(problems))
+    except KeyboardInterrupt:
+        err.write(f"vsgen simulate: interrupted while writing; partial results in "
+                  f"{rf.partial_path}\n")
+        return 130
+    location = rf.location
+    if args.quiet:
+        out.write(f"{result.status}: rms {_fmt(result.summary['rms_final'], ' px')} -> "
+                  f"{location}\n")
+    else:
+        out.write(format_summary(result.summary, location) + "\n")
+    for pr in problems:
+        err.write(f"vsgen simulate: {pr}\n")
+    if result.status == "interrupted":
+        err.write(f"vsgen simulate: interrupted; partial results in {location}\n")
+        return 130
+    return 1 if problems else 0
+
+
+def scenario_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
+                  stderr: TextIO | None = None) -> int:
+    """``vsgen scenario NAME``: print a built-in scenario's TOML (``> my.toml`` to edit it)."""
+    out, err = stdout or sys.stdout, stderr or sys.stderr
+    argv = list(sys.argv[1:] if argv is None else argv)
+    usage = ("usage: vsgen scenario NAME\n\nPrint a built-in scenario as TOML, e.g. "
+             "'vsgen scenario S1 > my.toml', then 'vsgen simulate my.toml'.\n"
+             f"built-in scenarios: {', '.join(sc.BUILTIN)}\n")
+    if not argv or argv[0] in ("-h", "--help"):
+        (out if argv else err).write(usage)
+        return 0 if argv else 2
+    if len(argv) > 1:
+        err.write(f"{usage}vsgen scenario: expected one name, got {len(argv)} arguments\n")
+        return 2
+    try:
+        text = sc.builtin_toml(argv[0])
+    except ScenarioError as e:
+        err.write(f"vsgen scenario: {e.detail}\n")
+        return 2
+    out.write(text)
+    return 0

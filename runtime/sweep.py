@@ -1,0 +1,313 @@
+"""``vsgen sweep``: a resumable Monte Carlo campaign over a scenario, run on Dask distributed.
+
+``vsgen sweep S1 --runs 500 --seed 1 [--vary field=dist ...] [--file sweep.toml] [--out DIR]
+[--workers N] [--scheduler tcp://host:8786] [--backend c] [--T 10]``
+
+Everything is checked before any run: the distributions, every sampled row (each row is applied
+with ``with_overrides`` and the first invalid one is reported with its field and run index),
+the output folder and the scheduler (connected with a short timeout). Runs go to a
+``LocalCluster(processes=True, threads_per_worker=1)`` on the local cores, or to an existing
+cluster with ``--scheduler``; each task is :func:`vsgen.runtime.sweep_run.run_one` of one row.
+
+The campaign folder holds ``campaign.json`` (the spec), ``results.jsonl`` (the journal, one line
+per finished run, appended as runs complete), and, at the end, ``results.csv`` (and
+``results.parquet`` with pyarrow), ``summary.json`` and the figures. Running the same command
+again with ``--out DIR`` continues an interrupted campaign (or extends it with a larger
+``--runs``) without repeating or losing a run; a different spec in the same folder is refused.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import json
+import logging
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+from .output import atomic_target, default_out_dir, to_jsonable
+from .scenario import ScenarioError
+from .sweep_figures import statistics, write_figures
+from .sweep_run import Journal, have_parquet, run_one, write_tables
+from .sweep_spec import Campaign, SweepError, build_campaign, load_sweep_file
+
+__all__ = ["sweep_main", "run_campaign", "CampaignResult", "check_folder", "dask_client",
+           "CONNECT_TIMEOUT"]
+
+CONNECT_TIMEOUT = 5.0
+SPEC_FILE, JOURNAL_FILE, SUMMARY_FILE, LOCK_FILE = ("campaign.json", "results.jsonl",
+                                                    "summary.json", ".lock")
+
+
+@dataclass
+class CampaignResult:
+    """What a campaign produced: the folder, every finished record, statistics, timing."""
+    folder: Path
+    records: list[dict[str, Any]]
+    stats: dict[str, Any]
+    new_runs: int
+    wall_s: float
+    complete: bool
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def runs_per_minute(self) -> float | None:
+        return 60.0 * self.new_runs / self.wall_s if self.new_runs and self.wall_s > 0 else None
+
+
+# ---------------------------------------------------------------- the folder
+def check_folder(out: Path, campaign: Campaign) -> dict[int, dict[str, Any]]:
+    """Finished records of ``out`` for this campaign (empty if new); refuses a foreign folder.
+
+    Read only: nothing is created or changed here except cutting a torn last journal line.
+    """
+    if out.exists() and not out.is_dir():
+        raise SweepError("--out", f"{out} exists and is not a folder")
+    if not out.is_dir() or not any(out.iterdir()):
+        return {}
+    spec_path = out / SPEC_FILE
+    if not spec_path.is_file():
+        raise SweepError("--out", f"{out} is not empty and holds no {SPEC_FILE}: not a campaign "
+                                  "folder; choose a new folder")
+    try:
+        old = json.loads(spec_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise SweepError("--out", f"{spec_path} cannot be read ({e})") from None
+    new = json.loads(json.dumps(to_jsonable(campaign.spec())))
+    diff = sorted(k for k in set(old) | set(new) if k != "runs" and old.get(k) != new.get(k))
+    if diff:
+        raise SweepError("--out", f"{out} holds a different campaign (it differs in: "
+                                  f"{', '.join(diff)}); refusing to mix them: use a new --out "
+                                  "or the same scenario, seed, distributions, backend and T")
+    journal = Journal(out / JOURNAL_FILE)
+    done = journal.read()
+    for i, rec in done.items():
+        if i < len(campaign.rows):
+            want = campaign.rows[i]
+            if rec.get("seed") != want["seed"] or rec.get("values") != want["values"]:
+                raise SweepError("--out", f"{out / JOURNAL_FILE}: run {i} does not match the "
+                                          "campaign (seed or values differ); refusing to resume")
+    if journal.torn:
+        print(f"vsgen sweep: ignored a torn last line in {out / JOURNAL_FILE}", file=sys.stderr)
+    if journal.bad_lines:
+        print(f"vsgen sweep: ignored {journal.bad_lines} unreadable line(s) in "
+              f"{out / JOURNAL_FILE}; those runs are done again", file=sys.stderr)
+    return done
+
+
+@contextlib.contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    fh = open(out / LOCK_FILE, "a+")
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise SweepError("--out", f"{out} is in use by another vsgen sweep") from None
+        yield
+    finally:
+        fh.close()
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    with atomic_target(path) as fh:
+        fh.write((json.dumps(to_jsonable(obj), indent=2, sort_keys=True) + "\n").encode())
+
+
+# ---------------------------------------------------------------- dask
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None,
+                timeout: float = CONNECT_TIMEOUT) -> Iterator[Any]:
+    """A Client on ``scheduler`` or on a fresh process LocalCluster of ``workers`` processes."""
+    try:
+        from distributed import Client, LocalCluster  # noqa: PLC0415
+    except ImportError:
+        raise SweepError("--scheduler", "dask.distributed is not installed: "
+                                        "pip install 'vsgen[sweep]'") from None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise SweepError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r} "
+                                            f"within {timeout:g} s: {e}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=":0", host="127.0.0.1",
+                           silence_logs=logging.ERROR)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+# ---------------------------------------------------------------- the campaign loop
+def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
+            new_runs: int, wall: float, complete: bool, extra: dict[str, Any]) -> CampaignResult:
+    recs = [records[i] for i in sorted(records) if i < campaign.runs]
+    varied = [f for f, d in campaign.dists.items() if d.kind != "const"]
+    files = write_tables(recs, list(campaign.dists), out)
+    files += write_figures(recs, varied, out, f"{campaign.spec()['scenario']} sweep")
+    stats = statistics(recs)
+    summary = {"complete": complete, "runs_requested": campaign.runs, **stats,
+               "new_runs_this_session": new_runs, "wall_s_this_session": wall,
+               "runs_per_minute_this_session": 60.0 * new_runs / wall if new_runs and wall else None,
+               "parquet": have_parquet(), **extra}
+    _write_json(out / SUMMARY_FILE, summary)
+    files.append(out / SUMMARY_FILE)
+    return CampaignResult(out, recs, stats, new_runs, wall, complete, files)
+
+
+def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str | None = None,
+                 workers: int | None = None, progress: bool = True,
+                 timeout: float = CONNECT_TIMEOUT) -> CampaignResult:
+    """Run (or continue) ``campaign`` into the folder ``out``; see the module docstring."""
+    out = Path(out)
+    done = check_folder(out, campaign)
+    todo = [i for i in range(campaign.runs) if i not in done]
+    records = dict(done)
+    t0 = time.perf_counter()
+    new = 0
+    extra: dict[str, Any] = {"scheduler": scheduler or "local", "workers": workers}
+    if todo:
+        from .backends import load_backend  # noqa: PLC0415 (compile once, errors before runs)
+        load_backend(campaign.configuration, backend=campaign.backend)
+    with contextlib.ExitStack() as stack:
+        client = stack.enter_context(dask_client(scheduler, workers, timeout)) if todo else None
+        out.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(_locked(out))
+        _write_json(out / SPEC_FILE, campaign.spec())
+        journal = Journal(out / JOURNAL_FILE)
+        stack.callback(journal.close)
+        if client is None:
+            return _finish(campaign, out, records, 0, 0.0, True, extra)
+        extra["workers"] = len(client.scheduler_info().get("workers", {}))
+        from distributed import as_completed  # noqa: PLC0415
+        from tqdm import tqdm  # noqa: PLC0415
+        ok = sum(1 for i in range(campaign.runs) if records.get(i, {}).get("status")
+                 in ("converged", "ok"))
+        bar = tqdm(total=campaign.runs, initial=len(done), unit="run", dynamic_ncols=True,
+                   desc=f"sweep {campaign.spec()['scenario']}", disable=not progress,
+                   mininterval=0.5)
+        stack.callback(bar.close)
+        futures = client.map(run_one, [campaign.task(i) for i in todo], pure=False)
+        index = {f.key: i for f, i in zip(futures, todo)}
+        complete = False
+        try:
+            for fut in as_completed(futures):
+                i = index[fut.key]
+                try:
+                    rec = fut.result()
+                except Exception as e:  # noqa: BLE001 (a lost worker: the run is an error)
+                    row = campaign.rows[i]
+                    rec = {"index": i, "seed": row["seed"], "values": row["values"],
+                           "status": "error", "error": f"{type(e).__name__}: {e}"[:2000]}
+                journal.append(rec)
+                records[i] = rec
+                new += 1
+                ok += rec.get("status") in ("converged", "ok")
+                n = sum(1 for j in records if j < campaign.runs)
+                bar.set_postfix_str(f"success {100.0 * ok / n:.1f}% ({ok}/{n})", refresh=False)
+                bar.update(1)
+            complete = True
+        except KeyboardInterrupt:
+            client.cancel(futures)
+            raise
+        finally:
+            wall = time.perf_counter() - t0
+            if not complete:
+                with contextlib.suppress(Exception):
+                    _finish(campaign, out, records, new, wall, False, extra)
+        return _finish(campaign, out, records, new, wall, True, extra)
+
+
+# ---------------------------------------------------------------- command line
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="vsgen sweep", description="Resumable Monte Carlo campaign over a scenario, on Dask.",
+        epilog="Distributions: uniform(a,b), normal(mean,std), loguniform(a,b), randint(a,b), "
+               "choice(x,y,...), or a constant. Example: --vary estimate.R_c_angle_deg="
+               "uniform(0,60) --vary start.q0.5=normal(0.25,0.1) --vary controller.k="
+               "loguniform(1e-5,1e-3). Without --vary: random starts and calibration errors.")
+    ap.add_argument("scenario", nargs="?", help="built-in name (S1, S2) or scenario file "
+                                                "(default: the sweep file's, else S1)")
+    ap.add_argument("--runs", type=int, help="number of runs (default 100)")
+    ap.add_argument("--seed", type=int, help="campaign seed (default 1)")
+    ap.add_argument("--vary", action="append", default=[], metavar="FIELD=DIST",
+                    help="a dotted scenario field and its distribution (repeatable)")
+    ap.add_argument("--file", help="sweep TOML file (scenario, runs, seed, backend, T, [vary])")
+    ap.add_argument("--out", help="campaign folder (default: a new runs/sweep-<scenario>-<time>); "
+                                  "an existing campaign folder is continued")
+    ap.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    ap.add_argument("--scheduler", help="address of an existing Dask scheduler, "
+                                        "e.g. tcp://host:8786")
+    ap.add_argument("--timeout", type=float, default=CONNECT_TIMEOUT,
+                    help=f"seconds to reach the scheduler (default {CONNECT_TIMEOUT:g})")
+    ap.add_argument("--backend", choices=("c", "casadi", "numpy"), help="default c")
+    ap.add_argument("--T", type=float, help="horizon of each run in seconds (default: the "
+                                            "scenario's)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def _options(args: argparse.Namespace) -> dict[str, Any]:
+    f = load_sweep_file(args.file) if args.file else {}
+    vary = dict(f.get("vary", {}))
+    for item in args.vary:
+        name, sep, dist = item.partition("=")
+        if not sep or not name.strip():
+            raise SweepError(item, "--vary needs FIELD=DIST, e.g. estimate.R_c_angle_deg="
+                                   "uniform(0,60)")
+        vary[name.strip()] = dist.strip()
+    pick = lambda a, k, d: a if a is not None else f.get(k, d)  # noqa: E731
+    return {"scenario": pick(args.scenario, "scenario", "S1"), "runs": pick(args.runs, "runs", 100),
+            "seed": pick(args.seed, "seed", 1), "vary": vary,
+            "backend": pick(args.backend, "backend", "c"), "T": pick(args.T, "T", None)}
+
+
+def _print_summary(res: CampaignResult) -> None:
+    st = res.stats
+    rate = "n/a" if st["success_rate"] is None else f"{100 * st['success_rate']:.1f} %"
+    lo, hi = st["success_rate_95ci"]
+    print(f"{res.folder}: {st['runs']} runs, success {st['successes']}/{st['runs']} = {rate} "
+          f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)")
+    print("  status: " + ", ".join(f"{k} {v}" for k, v in sorted(st["status_counts"].items())))
+    for key, label in (("t_1px", "1 px"), ("t_05px", "0.5 px")):
+        q = st[key]
+        if q.get("n"):
+            print(f"  time to {label}: median {q['median']:.2f} s (p10 {q['p10']:.2f}, "
+                  f"p90 {q['p90']:.2f}, n = {q['n']})")
+    if res.runs_per_minute:
+        print(f"  {res.new_runs} new runs in {res.wall_s:.1f} s = {res.runs_per_minute:.1f} "
+              "runs/min")
+
+
+def sweep_main(argv: list[str]) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        opts = _options(args)
+        if args.workers is not None and args.workers < 1:
+            raise SweepError("--workers", f"must be >= 1, got {args.workers}")
+        campaign = build_campaign(**opts)
+        out = Path(args.out) if args.out else default_out_dir(f"sweep-{Path(str(opts['scenario'])).stem}")
+        res = run_campaign(campaign, out, scheduler=args.scheduler, workers=args.workers,
+                           progress=not args.no_progress and sys.stderr.isatty(),
+                           timeout=args.timeout)
+    except (SweepError, ScenarioError) as e:
+        print(f"vsgen sweep: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"vsgen sweep: interrupted; finished runs are kept in {out}: run the same "
+              f"command with --out {out} to continue", file=sys.stderr)
+        return 130
+    _print_summary(res)
+    return 0

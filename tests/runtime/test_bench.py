@@ -1,0 +1,89 @@
+"""`vsgen bench --quick`: the command runs and reports every figure. No timing is asserted:
+the figures only have to be positive finite numbers with a consistent spread."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vsgen.runtime import bench
+
+REQUIRED = [
+    "derive_s", "verify_s", "compile_s", "compile_default_s",
+    "c_step_us", "c_step_ctypes_us", "c_core_us", "ctypes_overhead_us",
+    "casadi_step_us", "numpy_step_us", "casadi_over_c", "numpy_over_c",
+    "sim_c_s", "sim_casadi_s", "sim_numpy_s", "sim_casadi_over_c", "sim_numpy_over_c",
+]
+MACHINE = ["platform", "cpu", "cores", "python", "numpy", "casadi", "compiler", "flags_default",
+           "flags_O2"]
+
+
+def _positive_finite(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, dict, Path]:
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    proc = subprocess.run([sys.executable, "-m", "vsgen.runtime.cli", "bench", "--quick", "--json",
+                           "--out", str(out)], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc, json.loads(proc.stdout), out
+
+
+def test_quick_json_has_every_figure(quick) -> None:
+    _proc, d, _out = quick
+    missing = [k for k in REQUIRED if k not in d]
+    assert not missing, f"missing keys {missing}; notes: {d.get('notes')}"
+    bad = {k: d[k] for k in REQUIRED if not _positive_finite(d[k])}
+    assert not bad, f"not positive finite: {bad}"
+    # sweep: a figure when the sweep command exists, a note saying why not otherwise
+    if "sweep_runs_per_min" in d:
+        assert _positive_finite(d["sweep_runs_per_min"])
+    else:
+        assert any("sweep" in n for n in d["notes"])
+    assert "sim_extrapolated" in d
+
+
+def test_quick_spread_and_machine(quick) -> None:
+    _proc, d, _out = quick
+    for key, st in d["stats"].items():
+        assert st["min"] <= st["p25"] <= st["median"] <= st["p75"], (key, st)
+        assert st["n"] >= 1 and st["median"] == d[key]
+    for key in MACHINE:
+        assert d["machine"].get(key), f"machine.{key} is empty"
+    assert d["settings"]["quick"] is True
+    assert d["ratios"]["casadi_over_c"] == pytest.approx(d["casadi_step_us"] / d["c_step_us"])
+    # the timed routes compute the same step
+    for key in ("agreement_casadi_vs_c", "agreement_numpy_vs_c", "agreement_c_program_vs_ctypes"):
+        assert d["extra"][key] < 1e-9, (key, d["extra"][key])
+
+
+def test_quick_table_and_out_file(quick) -> None:
+    proc, d, out = quick
+    assert "c_step_us" in proc.stderr and "machine" in proc.stderr
+    assert json.loads(out.read_text()) == d
+
+
+def test_table_without_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert bench.bench_main(["--quick", "--only", "sweep"]) == 0
+    text = capsys.readouterr().out
+    assert "machine" in text and "cpu" in text and "settings" in text
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(SystemExit) as exc:
+        bench.bench_main(["--only", "derive,bogus"])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        bench.bench_main(["--repeat", "0"])
+    assert exc.value.code == 2
+
+
+def test_spread() -> None:
+    st = bench.spread([5.0, 1.0, 3.0, 2.0, 4.0])
+    assert st == {"median": 3.0, "min": 1.0, "p25": 2.0, "p75": 4.0, "n": 5}
