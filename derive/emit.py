@@ -91,7 +91,8 @@ def kernel_work_size(s: dict) -> int:
     """The kernel's work size in doubles, mirroring the W_* layout of kernel.c.in."""
     p, nr, n = s["P"], s["NR"], s["N"]
     vec = 9 + 3 + 36 + nr + n + 6 + nr + nr
-    return (p + nr * p + p + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"]
+    pp = -(-p // 8) * 8                  # p padded to whole 8-tiles (TB in kernel.c.in)
+    return (p + nr * pp + p + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"]
             + 5 * (6 + p + p * p))
 
 

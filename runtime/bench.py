@@ -116,27 +116,36 @@ def _no_gc() -> Iterator[None]:
             gc.enable()
 
 
-def time_per_call(fn: Callable[[], Any], batches: int, batch_s: float,
-                  n_inner: int | None = None) -> list[float]:
-    """Per-call time in µs of ``fn()``, one sample per batch; a batch lasts about ``batch_s``
-    unless ``n_inner`` fixes its number of calls."""
-    for _ in range(3):
-        fn()
-    if n_inner is None:
+class PySampler:
+    """One batch of calls of ``fn()`` per sample, in µs per call. The batch size is fixed at
+    construction so that a batch lasts about ``batch_s``."""
+
+    def __init__(self, fn: Callable[[], Any], batch_s: float):
+        for _ in range(3):
+            fn()
         n, t = 0, time.perf_counter()
         while time.perf_counter() - t < min(batch_s, 0.05) or n < 3:
             fn()
             n += 1
         per = (time.perf_counter() - t) / n
-        n_inner = max(1, int(batch_s / per))
-    out = []
-    rng = range(n_inner)
-    with _no_gc():
-        for _ in range(batches):
+        self.fn, self.n_inner = fn, max(1, int(batch_s / per))
+
+    def __call__(self) -> float:
+        fn, rng = self.fn, range(self.n_inner)
+        with _no_gc():
             t0 = time.perf_counter()
             for _ in rng:
                 fn()
-            out.append((time.perf_counter() - t0) / n_inner * 1e6)
+            return (time.perf_counter() - t0) / self.n_inner * 1e6
+
+
+def interleaved(samplers: dict[str, Callable[[], float]], rounds: int) -> dict[str, list[float]]:
+    """``rounds`` samples of every sampler, taken round-robin (one of each per round), so that
+    a slow phase of a shared machine hits every route alike and ratios stay fair."""
+    out: dict[str, list[float]] = {k: [] for k in samplers}
+    for _ in range(rounds):
+        for key, sampler in samplers.items():
+            out[key].append(sampler())
     return out
 
 

@@ -299,17 +299,16 @@ class HealthMonitor:
                 self.event(t, "alpha_below_depth", f"true depth {zmax:.4g} m exceeds alpha = "
                            f"{self.alpha:.4g} (NOTES erratum 7)", point=int(np.argmax(z)) + 1)
         if J_r is not None:
-            s = np.linalg.svd(J_r, compute_uv=False)
-            smin = float(s[-1]) if np.all(np.isfinite(s)) else math.nan
-            self.sigma_min_J = min(self.sigma_min_J, smin) if math.isfinite(smin) else smin
-            low = not smin >= th.sigma_J
+            smin = float(np.linalg.svd(J_r, compute_uv=False)[-1])  # raises if not finite
+            self.sigma_min_J = min(self.sigma_min_J, smin)
+            low = smin < th.sigma_J
             if low and not self._J_low:
                 self.event(t, "J_r_near_singular", f"sigma_min(J_r) = {smin:.3g} < "
                            f"{th.sigma_J:g} (kinematic singularity)", value=smin)
             self._J_low = low
         if Pi is not None:
             s = np.linalg.svd(Pi, compute_uv=False)
-            rel = float(s[-1] / s[0]) if s[0] > 0 and np.all(np.isfinite(s)) else 0.0
+            rel = float(s[-1] / s[0]) if s[0] > 0 else 0.0
             self.sigma_rel_Pi = min(self.sigma_rel_Pi, rel)
             low = rel < th.sigma_Pi_rel
             if low and not self._Pi_low:

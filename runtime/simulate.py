@@ -40,6 +40,7 @@ round(T/dt) steps and stops early when a monitor says so (everything up to it is
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
@@ -259,6 +260,7 @@ class Simulation:
         mon.pre_run(method=self.method, stability_number=stab, what=what, alpha=self.alpha,
                     z0=self.z0, z_hat0=self.z_hat0 if law == "adaptive" else None,
                     epsilon=ctl.epsilon if law == "adaptive" else None)
+        self._pre_run_monitor: HealthMonitor | None = None
 
     def _goal_stability(self, th: NDArray[np.float64]) -> float | None:
         """k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt at the goal pose (e = 0) with Θ̂(0), if q_d is known."""
@@ -276,7 +278,11 @@ class Simulation:
             interruptible: bool = True) -> SimResult:
         """Integrate; Ctrl-C (if ``interruptible``) or ``stop_event`` stop with status
         ``interrupted`` and everything logged so far."""
-        s, be, mon = self.scenario, self.be, self.monitor
+        if self._pre_run_monitor is None:
+            self._pre_run_monitor = copy.deepcopy(self.monitor)
+        else:  # a second run starts from the pre-run state of the monitors
+            self.monitor = copy.deepcopy(self._pre_run_monitor)
+        s, mon = self.scenario, self.monitor
         N, P, n = s.n_points, self.theta.size, self.n_steps
         rows = n + 1
         log = {
@@ -344,21 +350,18 @@ class Simulation:
 
     def _periodic(self, t: float, q: NDArray[np.float64], p: NDArray[np.float64],
                   theta_hat: NDArray[np.float64], z: NDArray[np.float64], ibvs: bool) -> None:
+        """σ_min of J_r and of Π̂ (IBVS: L̂) and depths against α, every ``period_steps``."""
         s, be = self.scenario, self.be
-        with np.errstate(all="ignore"):
-            R_r, x_r = be.fkine(q, s.dh)
-            J = np.asarray(be.jacob0(q, s.dh), float)
-            if not (np.all(np.isfinite(J)) and np.all(np.isfinite(p))):
-                return
-            if ibvs:
-                M = np.asarray(be.interaction(R_r, x_r, J, p, theta_hat), float)
-                what = "L_hat"
-            else:
-                M = np.asarray(be.Pi(R_r, x_r, J, p, s.p_d, theta_hat), float)
-                what = "Pi_hat"
-            if not np.all(np.isfinite(M)):
-                return
+        R_r, x_r = be.fkine(q, s.dh)
+        J = be.jacob0(q, s.dh)
+        if ibvs:
+            M, what = be.interaction(R_r, x_r, J, p, theta_hat), "L_hat"
+        else:
+            M, what = be.Pi(R_r, x_r, J, p, s.p_d, theta_hat), "Pi_hat"
+        try:
             self.monitor.periodic(t, J, M, what, z)
+        except np.linalg.LinAlgError:  # non-finite entries: the sample check reports it
+            pass
 
     def _tick(self, bar: Any, i: int, rms: float) -> None:
         """Advance the progress bar to sample i (called every period)."""

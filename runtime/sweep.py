@@ -156,7 +156,6 @@ def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
     recs = [records[i] for i in sorted(records) if i < campaign.runs]
     varied = [f for f, d in campaign.dists.items() if d.kind != "const"]
     files = write_tables(recs, list(campaign.dists), out)
-    files += write_figures(recs, varied, out, f"{campaign.spec()['scenario']} sweep")
     stats = statistics(recs)
     summary = {"complete": complete, "runs_requested": campaign.runs, **stats,
                "new_runs_this_session": new_runs, "wall_s_this_session": wall,
@@ -164,6 +163,7 @@ def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
                "parquet": have_parquet(), **extra}
     _write_json(out / SUMMARY_FILE, summary)
     files.append(out / SUMMARY_FILE)
+    files += write_figures(recs, varied, out, f"{campaign.spec()['scenario']} sweep")
     return CampaignResult(out, recs, stats, new_runs, wall, complete, files)
 
 

@@ -28,7 +28,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
+    return max(0.0, min(p, c - h)), min(1.0, max(p, c + h))
 
 
 def _times(records: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
@@ -143,7 +143,8 @@ def _varied(records: Sequence[Mapping[str, Any]], fields: Sequence[str], title: 
             m = cnt > 0
             ci = np.array([wilson(int(s), int(c)) for s, c in zip(succ[m], cnt[m])])
             rate = succ[m] / cnt[m]
-            ax.errorbar(cen[m], rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], fmt="o-",
+            yerr = np.clip([rate - ci[:, 0], ci[:, 1] - rate], 0.0, None)
+            ax.errorbar(cen[m], rate, yerr=yerr, fmt="o-",
                         ms=3, lw=1, capsize=2)
             ax.set_xlabel(f, fontsize=8)
         else:

@@ -214,8 +214,8 @@ def default_distributions(base: Scenario) -> dict[str, Dist]:
     """Random starts and calibration errors around ``base`` (the default campaign).
 
     Start: each joint uniform in q_d ± |q0 − q_d| (at least ± 0.01 rad), or q0 ± 0.05 rad
-    without a q_d. Estimate: f·k_u and f·k_v scales U(0.8, 1.25), principal point offsets
-    U(±20) px, R̂_c rotation angle U(0, 20)° about the base's axis ([1, 1, 0] if it has none),
+    without a q_d. Estimate: f·k_u and f·k_v scales U(0.75, 1.33), principal point offsets
+    U(±20) px, R̂_c rotation angle U(0, 60)° about the base's axis ([1, 1, 0] if it has none),
     p̂_c and x̂_p offsets U(±0.03) m per coordinate, and the point-noise seed when the base
     has noise. Alternatives the base gives explicitly (an Â, R̂_c, p̂_c or x̂_p matrix) are kept.
     """
@@ -232,14 +232,14 @@ def default_distributions(base: Scenario) -> dict[str, Dist]:
         d[f"start.q0.{j}"] = Dist("uniform", (lo, hi))
     est = dict(base.inputs.get("estimate") or {})
     if "A_bar" not in est:
-        d["estimate.fku_scale"] = Dist("uniform", (0.8, 1.25))
-        d["estimate.fkv_scale"] = Dist("uniform", (0.8, 1.25))
+        d["estimate.fku_scale"] = Dist("uniform", (0.75, 1.33))
+        d["estimate.fkv_scale"] = Dist("uniform", (0.75, 1.33))
         d["estimate.u0_offset"] = Dist("uniform", (-20.0, 20.0))
         d["estimate.v0_offset"] = Dist("uniform", (-20.0, 20.0))
     if "R_c" not in est:
         if "R_c_axis" not in est:
             d["estimate.R_c_axis"] = Dist("const", ([1.0, 1.0, 0.0],))
-        d["estimate.R_c_angle_deg"] = Dist("uniform", (0.0, 20.0))
+        d["estimate.R_c_angle_deg"] = Dist("uniform", (0.0, 60.0))
     if "p_c" not in est:
         for j in range(3):
             d[f"estimate.p_c_offset.{j}"] = Dist("uniform", (-0.03, 0.03))

@@ -12,6 +12,7 @@
 #define NPTS 4
 #define NX 28926
 #define NX1 (6 + P + P * P)
+#define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
 
 static const int W3_colptr[P + 1] = {0, 4, 8, 12, 12, 16, 20, 24, 24, 32, 40, 48, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 66, 68, 70, 72, 74, 76, 78, 80, 82, 84, 85, 86, 87, 88, 89, 90, 91, 92, 93, 94, 95, 96, 97, 98, 99, 100, 101, 102, 104, 106, 108, 110, 112, 114, 116, 118, 120, 121, 122, 123, 124, 125, 126, 127, 128, 129, 130, 131, 132, 133, 134, 135, 136, 137, 138, 140, 142, 144, 146, 148, 150, 152, 154, 156, 157, 158, 159, 160, 161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 176, 178, 180, 182, 184, 186, 188, 190, 192};
 static const int W3_row[192] = {0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 1, 3, 5, 7, 1, 3, 5, 7, 1, 3, 5, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 3, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 4, 4, 4, 4, 4, 4, 4, 4, 4, 5, 5, 5, 5, 5, 5, 5, 5, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 6, 6, 6, 6, 6, 6, 6, 6, 6, 7, 7, 7, 7, 7, 7, 7, 7, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7};
@@ -28,8 +29,8 @@ static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 
 
 /* work layout (doubles) */
 #define W_G 0                                   /* g, p */
-#define W_Y (W_G + P)                           /* Y = Wbar Gamma, NR x p row-major */
-#define W_GA (W_Y + NR * P)                     /* Gamma a, p */
+#define W_Y (W_G + P)                           /* Y = Wbar Gamma, NR x PP row-major */
+#define W_GA (W_Y + NR * PP)                    /* Gamma a, p */
 #define W_KERNEL (W_GA + P)
 #define W_NZ W_KERNEL                           /* W3, Wbar, Zd nonzeros */
 #define W_VEC (W_NZ + 192 + 208 + 52)   /* R_r, x_r, J_r, p, z, u, e, p_tilde */
@@ -39,15 +40,34 @@ static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 
 
 int vsgen_camera_in_hand_work_size(void) { return W_TOTAL; }
 
-/* out = sum_r a[r] Y[r,:]: one store per entry instead of NR read-modify-writes */
-static void combine_rows(double* restrict out, const double* restrict a, const double* restrict Y) {
-  int i, r;
-  for (i = 0; i < P; ++i) out[i] = a[0] * Y[i];
-  for (r = 1; r < NR; ++r) {
+/* out[0..8) = sum_r a[r] Y[r, 0..8): eight sums kept in registers over the NR rows */
+static void block8(double* restrict out, const double* restrict a, const double* restrict Y) {
+  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+  int r;
+  for (r = 0; r < NR; ++r) {
     const double ar = a[r];
-    const double* restrict y = Y + (long)r * P;
-    for (i = 0; i < P; ++i) out[i] += ar * y[i];
+    const double* restrict y = Y + (long)r * PP;
+    s0 += ar * y[0]; s1 += ar * y[1]; s2 += ar * y[2]; s3 += ar * y[3];
+    s4 += ar * y[4]; s5 += ar * y[5]; s6 += ar * y[6]; s7 += ar * y[7];
   }
+  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
+  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+}
+
+/* out[0..8) = sum_k c[k] M[row_k, 0..8) with M of row stride P: c[k] = coef[cidx[k]] and
+ * row_k = ridx[k] (or k itself when cidx/ridx are NULL) */
+static void sum_rows8(double* restrict out, const double* restrict coef, const int* cidx,
+                      const int* ridx, int count, const double* restrict M) {
+  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+  int k;
+  for (k = 0; k < count; ++k) {
+    const double c = coef[cidx ? cidx[k] : k];
+    const double* restrict m = M + (long)(ridx ? ridx[k] : k) * P;
+    s0 += c * m[0]; s1 += c * m[1]; s2 += c * m[2]; s3 += c * m[3];
+    s4 += c * m[4]; s5 += c * m[5]; s6 += c * m[6]; s7 += c * m[7];
+  }
+  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
+  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
 }
 
 /* y += a x over p entries; restrict on parameters lets compilers vectorize at -O2 */
@@ -72,23 +92,38 @@ void vsgen_camera_in_hand_update_terms(const double* Gamma, const double* W3_nz,
     for (kk = W3_colptr[j]; kk < W3_colptr[j + 1]; ++kk) acc += W3_nz[kk] * e[W3_row[kk]];
     g[j] = acc;
   }
-  for (i = 0; i < P; ++i) td[i] = 0.0;
-  for (j = 0; j < P; ++j) {                      /* theta_dot = Gamma g, by columns */
-    const double gj = g[j];
-    axpy_p(td, gj, Gamma + (long)j * P);
+  /* theta_dot = Gamma g and Y = Wbar Gamma (Y[r,:] = sum over row r's nonzeros of Wbar[r,j]
+   * Gamma[j,:], Gamma symmetric), eight entries at a time with the sums in registers */
+  for (i = 0; i + 8 <= P; i += 8) sum_rows8(td + i, g, 0, 0, P, Gamma + i);
+  for (; i < P; ++i) {
+    double acc = 0.0;
+    for (j = 0; j < P; ++j) acc += g[j] * Gamma[(long)j * P + i];
+    td[i] = acc;
   }
-  memset(Y, 0, sizeof(double) * NR * P);
-  for (j = 0; j < P; ++j) {                      /* Y[r,:] += Wbar[r,j] Gamma[j,:] */
-    const double* row_j = Gamma + (long)j * P;   /* symmetric: row j == column j */
-    for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk)
-      axpy_p(Y + (long)WB_row[kk] * P, Wbar_nz[kk], row_j);
+  for (r = 0; r < NR; ++r) {
+    double* y = Y + (long)r * PP;
+    const int k0 = WB_rowptr[r], k1 = WB_rowptr[r + 1];
+    for (i = 0; i + 8 <= P; i += 8) sum_rows8(y + i, Wbar_nz, WB_rnz + k0, WB_rcol + k0, k1 - k0, Gamma + i);
+    for (; i < P; ++i) {
+      double acc = 0.0;
+      for (kk = k0; kk < k1; ++kk) acc += Wbar_nz[WB_rnz[kk]] * Gamma[(long)WB_rcol[kk] * P + i];
+      y[i] = acc;
+    }
+    for (i = P; i < PP; ++i) y[i] = 0.0;
   }
-  /* Gamma_dot = -2 Y^T Y column by column; full columns keep the loops fixed-length (they
-   * vectorize) and the result is exactly symmetric: each entry sums the same products. */
+  /* Gamma_dot = -2 Y^T Y, column by column, four rows at a time with the sums over the NR rows
+   * of Y in registers (compilers vectorize the four). Every entry adds the same products in the
+   * same order as its transpose, so Gamma_dot is exactly symmetric. Y rows are padded to PP. */
   for (j = 0; j < P; ++j) {
     double a[NR];
-    for (r = 0; r < NR; ++r) a[r] = -2.0 * Y[(long)r * P + j];
-    combine_rows(Gamma_dot + (long)j * P, a, Y);
+    double* out = Gamma_dot + (long)j * P;
+    for (r = 0; r < NR; ++r) a[r] = -2.0 * Y[(long)r * PP + j];
+    for (i = 0; i + 8 <= P; i += 8) block8(out + i, a, Y + i);
+    for (; i < P; ++i) {
+      double acc = 0.0;
+      for (r = 0; r < NR; ++r) acc += a[r] * Y[(long)r * PP + i];
+      out[i] = acc;
+    }
   }
   if (Gamma_inv_acc) {                           /* += weight 2 Wbar^T Wbar: sparse outer products */
     for (r = 0; r < NR; ++r)

@@ -588,6 +588,10 @@ def test_vsgen_entry_point_help_and_exit_codes():
 def test_simulator_does_not_import_symbolic_packages():
     code = ("import sys, vsgen.runtime.simulate, vsgen.runtime.simulate_cli, "
             "vsgen.runtime.monitors;"
+            "from vsgen.runtime import scenario as sc;"
+            "s = sc.with_overrides(sc.load('S1'), {'integrator.T': 0.005});"
+            "vsgen.runtime.simulate.simulate(s, 'c');"
+            "vsgen.runtime.simulate.simulate(s, 'c', controller='ibvs_true');"
             "print(sorted(m for m in ('sympy', 'symengine', 'casadi') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
@@ -622,3 +626,33 @@ def test_simulation_rejects_bad_arguments(backends):
     with pytest.raises(ScenarioError) as e:
         Simulation(s, backends("fixed_camera"))
     assert e.value.field == "configuration"
+
+
+def test_real_sigint_leaves_a_marked_partial_folder(tmp_path):
+    import signal
+    import time
+    out = tmp_path / "sig"
+    proc = subprocess.Popen([sys.executable, "-m", "vsgen.runtime.cli", "simulate", "S1",
+                             "--T", "60", "--out", str(out), "--no-figures", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = tmp_path / "sig.partial"
+    deadline = time.monotonic() + 120
+    while not part.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # the run has started: the folder is made just before it
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert not out.exists() and (part / PARTIAL_MARKER).is_file()
+    summary = json.loads((part / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and 0 < summary["t_end"] < 60
+    with np.load(part / "trajectory.npz") as z:
+        assert z["t"].size == summary["samples"] and z["t"][-1] == pytest.approx(summary["t_end"])
+
+
+def test_a_simulation_can_run_twice_with_the_same_result(backends):
+    s = short("S1", T=0.03, **{"controller.k": 4e-4})
+    sim = Simulation(s, backends(s.configuration))
+    a, b = sim.run(), sim.run()
+    np.testing.assert_array_equal(a.trajectory["q"], b.trajectory["q"])
+    assert a.events == b.events and a.summary["event_counts"] == b.summary["event_counts"]

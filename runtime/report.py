@@ -1,0 +1,367 @@
+"""``vsgen report``: a self-contained Markdown reproduction report of the paper's claims.
+
+``vsgen report [--out report/] [--quick]`` measures everything live (nothing is pasted in) and
+writes ``report.md`` with its figures (``figures/``, ``montecarlo/``) through an atomic
+:class:`~vsgen.runtime.output.RunFolder`. Sections (:data:`SECTIONS`): the errata and identity
+verification tables (``vsgen.derive.verify.run()``, imported lazily: the only use of the
+derivation side), S1 and S2 adaptive law against the baselines, Theorem 1 claim by claim
+(:mod:`vsgen.runtime.report_theory`), identifiability of Θ, a Monte Carlo summary (the sweep
+code) and the benchmark table (``vsgen.runtime.bench.run``). ``--quick`` shortens every
+horizon (a smoke test; its numbers are not the paper's).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import datetime as _dt
+import os
+import platform
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from . import report_theory as rt
+from . import scenario as sc
+from .output import OutputError, RunFolder
+from .report_md import identifiability_rows, num, table, theorem_section
+
+__all__ = ["report_main", "SECTIONS", "Settings"]
+
+SECTIONS = ("1. Errata of the paper", "2. Identity verification",
+            "3. Adaptive law against the baselines", "4. Theorem 1, claim by claim",
+            "5. Identifiability of Θ", "6. Monte Carlo summary", "7. Benchmark")
+LAWS = (("adaptive", "adaptive law (27), (44)"), ("ibvs_true", "IBVS, true calibration"),
+        ("ibvs_wrong", "IBVS, wrong calibration"), ("transpose_frozen", "transpose law, Θ̂ frozen"))
+
+
+@dataclass(frozen=True)
+class Settings:
+    quick: bool
+    T: float | None           # horizon of the comparison runs (None: the scenario's)
+    verify_states: int
+    window: float
+    stride: int
+    mc_runs: int
+    mc_T: float | None
+    poses: int
+
+    @classmethod
+    def make(cls, quick: bool, mc_runs: int | None = None) -> Settings:
+        if quick:
+            return cls(True, 1.0, 5, 0.25, 10, mc_runs or 4, 0.5, 60)
+        return cls(False, None, 50, 1.0, 10, mc_runs or 40, None, 200)
+
+
+def _blas_single_thread() -> None:
+    """Small matrices: a multithreaded OpenBLAS on a busy machine is 100× slower than one thread."""
+    with contextlib.suppress(OSError):
+        libs = {ln.split()[-1] for ln in open("/proc/self/maps") if "openblas" in ln.lower()}
+        for path in libs:
+            lib = ctypes.CDLL(path)
+            for sym in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_",
+                        "openblas_set_num_threads"):
+                fn = getattr(lib, sym, None)
+                if fn is not None:
+                    fn(ctypes.c_int(1))
+                    break
+
+
+class Report:
+    def __init__(self, rf: RunFolder, cfg: Settings, workers: int | None,
+                 scheduler: str | None, progress: bool) -> None:
+        self.rf, self.cfg = rf, cfg
+        self.workers, self.scheduler, self.progress = workers, scheduler, progress
+        self.backends: dict[str, Any] = {}
+        self.runs: dict[tuple[str, str], Any] = {}
+        self.timings: list[tuple[str, float]] = []
+        self.failed: list[str] = []
+
+    def backend(self, configuration: str) -> Any:
+        if configuration not in self.backends:
+            from .backends import load_backend  # noqa: PLC0415
+            self.backends[configuration] = load_backend(configuration, backend="c")
+        return self.backends[configuration]
+
+    def scenario(self, name: str) -> sc.Scenario:
+        s = sc.load(name)
+        return s if self.cfg.T is None else sc.with_overrides(s, {"integrator.T": self.cfg.T})
+
+    def fig(self, name: str) -> tuple[Path, str]:
+        return self.rf.path(f"figures/{name}"), f"figures/{name}"
+
+    def section(self, title: str, body: Callable[[], str]) -> str:
+        _log(f"section {title}")
+        t0 = time.perf_counter()
+        try:
+            text = body()
+        except Exception as e:  # noqa: BLE001 (a failed section is reported, the rest goes on)
+            self.failed.append(title)
+            text = (f"**This section failed:** `{type(e).__name__}: {e}`\n\n```\n"
+                    f"{traceback.format_exc(limit=6)}```\n")
+        self.timings.append((title, time.perf_counter() - t0))
+        return f"## {title}\n\n{text.rstrip()}\n"
+
+    # ------------------------------------------------------------ 1, 2
+    def verification(self) -> tuple[str, str]:
+        from vsgen.derive import verify  # noqa: PLC0415 (the report needs the derivation side)
+        results, seconds = verify.run(n_states=self.cfg.verify_states)
+        res = lambda r: "PASS" if r.passed else "FAIL"  # noqa: E731
+        errata = [r for r in results if r.expected.startswith("fails")]
+        covered = sorted({int(x) for r in errata for x in r.expected.split("erratum")[1:]
+                          for x in [x.strip(" )")] if x.isdigit()})
+        e_rows = [(r.expected.split("(")[-1].rstrip(")"), r.identity, r.equation, r.configuration,
+                   r.method, num(r.residual, ".2e"), res(r)) for r in errata]
+        e_text = ("An erratum is a printed form of the paper that `vsgen verify` refutes: the "
+                  "check PASSES when the printed form's residual is large (or the structural "
+                  "count contradicts the paper). Errata covered here: "
+                  + ", ".join(map(str, covered)) + f". Measured now ({seconds:.1f} s, "
+                  f"{self.cfg.verify_states} random states per numeric check).\n\n"
+                  + table(("erratum", "printed form refuted", "eq.", "configuration", "method",
+                           "residual", "result"), e_rows))
+        n_fail = sum(not r.passed for r in results)
+        i_rows = [(r.identity, r.equation, r.configuration, r.method, num(r.residual, ".2e"),
+                   r.expected, res(r)) for r in results]
+        i_text = (f"{len(results) - n_fail} of {len(results)} checks pass"
+                  + (f", **{n_fail} FAIL**" if n_fail else "") + ".\n\n"
+                  + table(("identity", "eq.", "configuration", "method", "residual", "expected",
+                           "result"), i_rows))
+        if n_fail:
+            raise RuntimeError(f"{n_fail} verification checks failed:\n\n" + i_text)
+        return e_text, i_text
+
+    # ------------------------------------------------------------ 3
+    def baselines(self) -> str:
+        from .plots import compare_figure  # noqa: PLC0415
+        from .simulate import simulate  # noqa: PLC0415
+        out = []
+        for name in ("S1", "S2"):
+            s = self.scenario(name)
+            be = self.backend(s.configuration)
+            rows, trajs = [], {}
+            for law, label in LAWS:
+                r = simulate(s, backend=be, controller=law)
+                self.runs[(name, law)] = r
+                m = r.summary
+                rows.append((label, m["status"], num(m["t_1px"], ".3g", " s"),
+                             num(m["t_05px"], ".3g", " s"), num(m["t_01px"], ".3g", " s"),
+                             num(m["rms_at"].get("2"), ".3g"),
+                             num(m["rms_at"].get("10", m["rms_final"]), ".3g"),
+                             num(m["max_abs_u"], ".3g"), num(m["wall_s"], ".2f")))
+                trajs[label] = r.trajectory
+            T = s.integrator.T
+            path, rel = self.fig(f"{name.lower()}_compare.png")
+            compare_figure(trajs, path, f"{name}: adaptive law against the baselines")
+            out += [f"### {name}: {s.description}", "",
+                    f"Same start and wrong calibration for every law; C backend, "
+                    f"{s.integrator.method.upper()} at dt = {s.integrator.dt:g} s, T = {T:g} s; "
+                    f"initial RMS {num(self.runs[(name, 'adaptive')].summary['rms_initial'], '.1f')}"
+                    " px per point.", "",
+                    table(("controller", "status", "t to 1 px", "t to 0.5 px", "t to 0.1 px",
+                           "RMS at 2 s [px]", f"RMS at {min(T, 10.0):g} s [px]",
+                           "max abs u [rad/s]", "wall [s]"), rows),
+                    "", f"![{name} comparison]({rel})", ""]
+        return "\n".join(out)
+
+    # ------------------------------------------------------------ 4
+    def theorem(self) -> str:
+        import matplotlib.pyplot as plt  # noqa: PLC0415
+        r = self.runs.get(("S1", "adaptive"))
+        s = self.scenario("S1")
+        be = self.backend(s.configuration)
+        if r is None:
+            from .simulate import simulate  # noqa: PLC0415
+            r = simulate(s, backend=be)
+        tr, theta = r.trajectory, np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
+        modes = rt.modes(be, s, tr, theta)
+        rr, c = rt.best_scale_residual(tr["theta_hat"], theta)
+        nt = np.linalg.norm(tr["theta_hat"] - theta, axis=1) / np.linalg.norm(theta)
+        resid = {"r0": rr[0], "r1": rr[-1], "c0": c[0], "c1": c[-1], "n0": nt[0], "n1": nt[-1]}
+        pe = rt.pe_windows(be, s, tr, window=self.cfg.window, stride=self.cfg.stride)
+        lyap = rt.lyapunov(tr["V"])
+        t = tr["t"]
+        figs = {}
+        fig, ax = plt.subplots(figsize=(7.6, 4.2), layout="constrained")
+        ax.plot(t, rr, label=r"$\min_c\|\hat\Theta-c\Theta\|/\|\Theta\|$")
+        ax.plot(t, nt, label=r"$\|\tilde\Theta\|/\|\Theta\|$")
+        ax.plot(t, tr["pred_rms"] / max(tr["pred_rms"][0], 1e-300), label="prediction RMS / initial")
+        ax.set_yscale("log"), ax.set_xlabel("t [s]"), ax.grid(alpha=0.3), ax.legend(fontsize=8)
+        ax.set_title("S1: parameter error against prediction error")
+        path, figs["theta"] = self.fig("theta_residual.png")
+        _save(fig, path)
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+        mid = [0.5 * (w["t0"] + w["t1"]) for w in pe["windows"]]
+        E = np.array([np.maximum(w["eig50"], 1e-300) for w in pe["windows"]])
+        for j in range(E.shape[1]):
+            a1.semilogy(mid, E[:, j], "o-", ms=3, lw=1)
+        a1.set_title(r"(50): eigenvalues of $\int\hat\Pi\hat\Pi^T$ per window", fontsize=10)
+        a1.set_xlabel("window centre [s]"), a1.grid(alpha=0.3)
+        a2.bar(mid, [w["rank51"] for w in pe["windows"]], width=0.7 * self.cfg.window)
+        a2.axhline(pe["size51"], color="C3", ls="--", label=f"p = {pe['size51']}")
+        a2.set_title(r"(51): rank of $\int\bar W^T\bar W$ per window", fontsize=10)
+        a2.set_xlabel("window centre [s]"), a2.legend(fontsize=8), a2.grid(alpha=0.3)
+        path, figs["pe"] = self.fig("pe_spectra.png")
+        _save(fig, path)
+        fig, ax = plt.subplots(figsize=(7.6, 4.2), layout="constrained")
+        ax.plot(t, tr["V"] - np.nanmin(tr["V"]) + 1e-12 * abs(tr["V"][0]), color="C4")
+        ax.set_yscale("log"), ax.set_xlabel("t [s]"), ax.grid(alpha=0.3)
+        ax.set_title(f"S1: V − min V (V from {tr['V'][0]:.6g} to {tr['V'][-1]:.6g})")
+        path, figs["lyapunov"] = self.fig("lyapunov.png")
+        _save(fig, path)
+        return theorem_section("S1", r.summary, modes, resid, pe, lyap, figs)
+
+    # ------------------------------------------------------------ 5
+    def identifiability(self) -> str:
+        res = {}
+        for name in ("S1", "S2"):
+            s = self.scenario(name)
+            be = self.backend(s.configuration)
+            theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
+            res[f"{name} ({s.configuration})"] = rt.identifiability(be, s, theta, self.cfg.poses)
+        spread = next(iter(res.values()))["spread"]
+        return ("Rich excitation: random poses q_d + N(0, " + f"{spread:g}²) rad per joint with "
+                "every true depth ≥ 5 cm, W̄ at Θ̂ = Θ (so p̂ = p), stacked and column-normalised; "
+                "rank by SVD. A null direction parallel to Θ means p cannot tell Θ from cΘ: "
+                "condition (51) can never hold and Θ̃ → 0 is impossible (erratum 8).\n\n"
+                + table(("scenario", "poses", "rank Σ W̄ᵀW̄", "σ_min", "next σ", "gap",
+                         "abs cos(null, Θ)", "‖W̄Θ‖/(‖W̄‖‖Θ‖)"), identifiability_rows(res)))
+
+    # ------------------------------------------------------------ 6
+    def monte_carlo(self) -> str:
+        from .sweep import run_campaign  # noqa: PLC0415
+        from .sweep_spec import build_campaign  # noqa: PLC0415
+        c = build_campaign("S1", self.cfg.mc_runs, seed=1, T=self.cfg.mc_T)
+        res = run_campaign(c, self.rf.path("montecarlo"), scheduler=self.scheduler,
+                           workers=self.workers, progress=self.progress)
+        st = res.stats
+        lo, hi = st["success_rate_95ci"]
+        rows = [("runs", st["runs"]), ("success (converged or ok)",
+                f"{st['successes']} = {100 * st['success_rate']:.1f} % (95 % CI "
+                f"{100 * lo:.1f}–{100 * hi:.1f} %)"),
+                ("status counts", ", ".join(f"{k} {v}" for k, v in sorted(st["status_counts"].items())))]
+        for key, label in (("t_1px", "time to 1 px"), ("t_05px", "time to 0.5 px")):
+            q = st[key]
+            rows.append((label, f"median {q['median']:.3g} s, p10 {q['p10']:.3g}, p90 "
+                                f"{q['p90']:.3g}, n = {q['n']}" if q.get("n") else "never reached"))
+        rows.append(("throughput", f"{num(res.runs_per_minute, '.1f')} runs/min "
+                                   f"({res.new_runs} runs in {res.wall_s:.1f} s, cluster start "
+                                   "included)"))
+        dists = ", ".join(f"`{k}` ~ {d.text()}" for k, d in c.dists.items() if d.kind != "const")
+        T = c.T if c.T is not None else c.base.get("integrator", {}).get("T")
+        return (f"`vsgen sweep S1 --runs {c.runs} --seed 1" + (f" --T {c.T:g}" if c.T else "")
+                + f"` (default campaign: random starts and calibration errors), T = {T} s per "
+                f"run. Distributions: {dists}.\n\n" + table(("quantity", "value"), rows)
+                + "\n\nTables: [results.csv](montecarlo/results.csv), "
+                "[campaign.json](montecarlo/campaign.json).\n\n"
+                "![success rate](montecarlo/success_rate.png)\n\n"
+                "![convergence times](montecarlo/convergence_times.png)\n\n"
+                "![success against each varied quantity](montecarlo/success_vs_varied.png)\n")
+
+    # ------------------------------------------------------------ 7
+    def benchmark(self) -> str:
+        import importlib.util  # noqa: PLC0415
+        if importlib.util.find_spec("vsgen.runtime.bench") is None:
+            return "Skipped: `vsgen.runtime.bench` does not exist in this installation."
+        from . import bench  # noqa: PLC0415
+        if not callable(getattr(bench, "run", None)):
+            return "Skipped: `vsgen.runtime.bench` exposes no `run()` returning the figures."
+        only = ["step", "sim"] if self.cfg.quick else ["derive", "compile", "step", "sim"]
+        res = bench.run(quick=True, only=only)
+        tg = res.get("targets", {})
+        rows = [(k, num(st["median"], ".4g"), num(st["min"], ".4g"), num(st["p75"], ".4g"),
+                 st["n"], st.get("unit", ""),
+                 (f"{tg[k]['op']} {tg[k]['limit']:g}: " + ("met" if tg[k]["met"] else "MISSED"))
+                 if k in tg else "") for k, st in res.get("stats", {}).items()]
+        ratios = [(k, num(v, ".4g")) for k, v in res.get("ratios", {}).items()]
+        mach = ", ".join(f"{k}: {v}" for k, v in res.get("machine", {}).items())
+        notes = "".join(f"\n- {n}" for n in res.get("notes", []))
+        return (f"`vsgen.runtime.bench.run(quick=True, only={only})`: quick settings (few "
+                "repeats, short horizons); `vsgen bench` gives the full figures, and the sweep "
+                "throughput is in section 6.\n\n"
+                + table(("figure", "median", "min", "p75", "n", "unit", "target"), rows)
+                + ("\n\n" + table(("ratio (medians of this run)", "value"), ratios) if ratios else "")
+                + f"\n\nMachine: {mach}." + (f"\n\nNotes:{notes}" if notes else ""))
+
+
+def _save(fig: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from .output import atomic_target  # noqa: PLC0415
+    try:
+        with atomic_target(path) as fh:
+            fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+
+
+def _log(msg: str) -> None:
+    print(f"vsgen report: {msg}", file=sys.stderr, flush=True)
+
+
+def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
+          scheduler: str | None = None, progress: bool = False) -> tuple[str, list[str]]:
+    """Measure everything and return (markdown, failed section titles); figures go into rf."""
+    t0 = time.perf_counter()
+    rep = Report(rf, cfg, workers, scheduler, progress)
+    texts: dict[str, str] = {}
+    holder: dict[str, str] = {}
+
+    def ver(i: int) -> str:
+        if not holder:
+            holder["e"], holder["i"] = rep.verification()
+        return holder["e" if i == 0 else "i"]
+    texts[SECTIONS[0]] = rep.section(SECTIONS[0], lambda: ver(0))
+    texts[SECTIONS[1]] = rep.section(SECTIONS[1], lambda: ver(1) if holder else
+                                     "See section 1: the verification did not complete.")
+    for title, fn in zip(SECTIONS[2:], (rep.baselines, rep.theorem, rep.identifiability,
+                                        rep.monte_carlo, rep.benchmark)):
+        texts[title] = rep.section(title, fn)
+    wall = time.perf_counter() - t0
+    mode = "quick (short horizons: a smoke test, not the paper's figures)" if cfg.quick else "full"
+    head = [
+        "# Reproduction report: adaptive visual-servo regulation with an uncalibrated camera", "",
+        f"Generated by `vsgen report{' --quick' if cfg.quick else ''}` on "
+        f"{_dt.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')} in {wall:.0f} s, mode "
+        f"{mode}. Every number and figure below was measured by this run. Machine: "
+        f"{platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numpy {np.__version__}.", ""]
+    if rep.failed:
+        head += [f"**Failed sections:** {', '.join(rep.failed)}.", ""]
+    tail = ["## Time spent", "", table(("section", "wall [s]"),
+                                       [(t, f"{s:.1f}") for t, s in rep.timings]
+                                       + [("total", f"{wall:.1f}")]), ""]
+    return "\n".join(head + [texts[t] for t in SECTIONS] + tail), rep.failed
+
+
+def report_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="vsgen report", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="report", help="output folder (default report/); an "
+                    "earlier report there is replaced once the new one is complete")
+    ap.add_argument("--quick", action="store_true", help="short horizons (for tests)")
+    ap.add_argument("--force", action="store_true", help="replace a non-empty --out that does "
+                                                         "not hold a report")
+    ap.add_argument("--workers", type=int, help="Monte Carlo worker processes (default: cores)")
+    ap.add_argument("--scheduler", help="Dask scheduler for the Monte Carlo runs")
+    ap.add_argument("--mc-runs", type=int, help="Monte Carlo runs (default 40, --quick 4)")
+    args = ap.parse_args(argv)
+    if args.mc_runs is not None and args.mc_runs < 1:
+        ap.error("--mc-runs must be >= 1")
+    _blas_single_thread()
+    out = Path(args.out)
+    force = args.force or (out / "report.md").is_file()
+    try:
+        rf = RunFolder(out, force=force)
+        with rf:
+            md, failed = build(rf, Settings.make(args.quick, args.mc_runs), args.workers,
+                               args.scheduler, progress=sys.stderr.isatty())
+            rf.write_text("report.md", md)
+    except OutputError as e:
+        print(f"vsgen report: {e}", file=sys.stderr)
+        return 2
+    print(f"vsgen report: wrote {rf.final_path / 'report.md'}"
+          + (f" (failed sections: {', '.join(failed)})" if failed else ""))
+    return 1 if failed else 0

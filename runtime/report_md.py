@@ -1,0 +1,125 @@
+"""Markdown pieces of ``vsgen report``: tables, number formats and the Theorem 1 section text."""
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["table", "num", "theorem_section", "identifiability_rows"]
+
+
+def num(x: Any, fmt: str = ".3g", unit: str = "") -> str:
+    """A number for a table cell; None/NaN as an em dash, inf as ∞."""
+    if x is None:
+        return "—"
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if math.isnan(v):
+        return "—"
+    if math.isinf(v):
+        return "∞"
+    return f"{v:{fmt}}{unit}"
+
+
+def _cell(x: Any) -> str:
+    return str(x).replace("|", "\\|").replace("\n", " ")
+
+
+def table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(_cell(h) for h in headers) + " |",
+             "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any],
+                    resid: Mapping[str, Any], pe: Mapping[str, Any], lyap: Mapping[str, Any],
+                    figs: Mapping[str, str]) -> str:
+    """The claim-by-claim text (numbers from report_theory; figure paths relative)."""
+    T = summ.get("t_end")
+    rms_at = summ.get("rms_at", {})
+    wins = pe["windows"]
+    r50 = [w["rank50"] for w in wins]
+    cond50 = [float(w["eig50"][-1] / w["eig50"][0]) if w["eig50"][0] > 0 else 0.0 for w in wins]
+    r51 = [w["rank51"] for w in wins]
+    n50, n51 = pe["size50"], pe["size51"]
+    slow = modes["slowest_tau"]
+    claims = [
+        ("‖e(t)‖ → 0", f"RMS {num(summ.get('rms_initial'), '.1f')} px → "
+         f"{num(summ.get('rms_final'), '.3g')} px at t = {num(T, '.3g')} s; late decay "
+         f"τ ≈ {num(modes['measured_tau'], '.3g')} s against the slowest mode "
+         f"τ = {num(slow, '.3g')} s", "converges, but at the rate of the slowest mode: "
+         "not to 0 within the horizon" if (summ.get('rms_final') or 0) > 0.1 else "holds"),
+        ("‖Θ̃(t)‖ → 0", f"min_c‖Θ̂ − cΘ‖/‖Θ‖: {num(resid['r0'], '.4f')} → {num(resid['r1'], '.4f')};"
+         f" ‖Θ̃‖/‖Θ‖: {num(resid['n0'], '.4f')} → {num(resid['n1'], '.4f')}",
+         "does not hold (erratum 8): only W̄Θ̃ → 0" if resid["r1"] > 0.5 * resid["r0"]
+         else "holds"),
+        ("PE (50): γ1 I ≤ ∫Π̂Π̂ᵀ", f"Π̂ is {n50}×6: Π̂Π̂ᵀ has rank ≤ 6 < {n50} at every instant; "
+         f"windowed integrals: numerical rank {min(r50)}–{max(r50)}, λmin/λmax "
+         f"{num(max(cond50), '.2g')} → {num(cond50[-1], '.2g')}",
+         "fails: no uniform γ1 > 0 once the motion stops (erratum 8)"),
+        ("PE (51): γ3 I ≤ ∫W̄ᵀW̄", f"rank {max(r51)} → {r51[-1]} of p = {n51} per window, "
+         f"{pe['rank51_whole_run']} over the whole run", "fails (erratum 8)"),
+        ("V non-increasing", f"{lyap['increases']} increases over {lyap['samples']} samples "
+         f"(tolerance {lyap['rel']:g}·|V|); V {num(lyap.get('V0'), '.4g')} → "
+         f"{num(lyap.get('V_end'), '.4g')}", "holds" if lyap.get("monotone") else "fails"),
+    ]
+    out = [f"Measured on the {name} run of the adaptive law above (RK4, dt = "
+           f"{summ.get('dt')} s, T = {num(T, '.3g')} s).", "",
+           table(("claim of Theorem 1", "measured", "verdict"), claims), ""]
+    out += ["### 4.1 e → 0: rate and slow modes", "",
+            "RMS pixel error per point at fixed times: " + ", ".join(
+                f"{k} s: {num(v, '.3g')} px" for k, v in rms_at.items()) + ".", "",
+            f"Linearised error dynamics ė ≈ −kZ⁻¹ΠΠ̂ᵀe at t = {num(modes['t'], '.3g')} s (Π with "
+            "the true Θ, Π̂ with Θ̂(t), true depths Z): "
+            f"{modes['n_zero']} zero eigenvalues (Π̂ is {n50}×6), the others spread over "
+            f"{num(modes['spread'], '.2g')}×; fastest mode k·λmax·dt = "
+            f"{num(modes['stability_number'], '.3g')} (RK4 limit 2.785).", ""]
+    out.append(table(("mode", "eigenvalue of kZ⁻¹ΠΠ̂ᵀ [1/s]", "time constant [s]"),
+                     [(i + 1, _eig(v), num(t, ".4g"))
+                      for i, (v, t) in enumerate(zip(modes["nonzero"], modes["time_constants"]))]))
+    out += ["", f"The error's late decay (log-linear fit over the last 40 % of the run) has "
+            f"τ ≈ {num(modes['measured_tau'], '.3g')} s: the slowest modes set the rate, and "
+            "the transpose law u = −kΠ̂ᵀe cannot speed them up without the fastest mode "
+            "crossing the integrator's limit.", "",
+            "### 4.2 Θ̃ → 0: best-scale residual", "",
+            f"p is invariant to Θ → cΘ, so the most the images can tell is Θ up to scale. The "
+            f"best-scale residual min_c‖Θ̂ − cΘ‖/‖Θ‖ goes from {num(resid['r0'], '.4f')} to "
+            f"{num(resid['r1'], '.4f')} (c = {num(resid['c0'], '.4f')} → "
+            f"{num(resid['c1'], '.4f')}), while the prediction error goes "
+            f"{num(summ.get('pred_rms_initial'), '.3g')} → {num(summ.get('pred_rms_final'), '.3g')}"
+            " px: W̄Θ̃ → 0 without Θ̃ → 0.", "", f"![Θ̂ against Θ]({figs['theta']})", "",
+            "### 4.3 Persistent excitation (50) and (51)", "",
+            f"Windows of {pe['window']:g} s, samples every {pe['stride']} steps (rectangle rule); "
+            "ranks are numerical (SVD, numpy's default tolerance).", ""]
+    out.append(table(("window [s]", "λmax ∫Π̂Π̂ᵀ", "λmin ∫Π̂Π̂ᵀ", "λmin/λmax", f"rank (of {n50})",
+                      f"rank ∫W̄ᵀW̄ (of {n51})", "λmax ∫W̄ᵀW̄", "smallest nonzero λ"),
+                     [(f"{w['t0']:.3g}–{w['t1']:.3g}", num(w["eig50"][0]), num(w["eig50"][-1]),
+                       num(c), w["rank50"], w["rank51"], num(w["eig51"][0]),
+                       num(w["eig51"][w["rank51"] - 1])) for w, c in zip(wins, cond50)]))
+    out += ["", f"![PE spectra]({figs['pe']})", "",
+            "### 4.4 The Lyapunov function", "",
+            f"V = ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (true Θ): {lyap['increases']} increases beyond "
+            f"{lyap['rel']:g}·|V| over {lyap['samples']} samples; largest relative step "
+            f"{num(lyap.get('max_rel_increase'), '.3g')}.", "", f"![V]({figs['lyapunov']})", ""]
+    return "\n".join(out)
+
+
+def _eig(v: complex) -> str:
+    v = complex(v)
+    if abs(v.imag) <= 1e-12 * max(abs(v), 1e-300):
+        return num(v.real, ".4g")
+    return f"{v.real:.4g} {'+' if v.imag >= 0 else '−'} {abs(v.imag):.3g}i"
+
+
+def identifiability_rows(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[Any, ...]]:
+    rows = []
+    for name, r in results.items():
+        sv = np.asarray(r["sv_smallest"], float)
+        rows.append((name, r["poses"], f"{r['rank']} of {r['p']}", num(sv[0], ".2e"),
+                     num(sv[1], ".2e") if sv.size > 1 else "—", num(r["gap"], ".2e"),
+                     num(r["null_cos_theta"], ".12f"), num(r["W_theta_rel"], ".1e")))
+    return rows
