@@ -34,11 +34,17 @@ PUBLIC = ["theta", "pixels", "predict", "regressors", "Pi", "control", "interact
           "depth_regressor", "core"]
 
 
+# the modules whose content decides generated/ (verification code does not)
+DERIVATION_MODULES = ("symbols.py", "geometry.py", "parameterization.py", "model.py", "robot.py",
+                      "casadi_functions.py", "numpy_printer.py", "emit.py")
+
+
 def source_hash() -> str:
-    """Content hash of the derivation inputs: this package's sources and templates."""
+    """Content hash of the derivation inputs: the modules that build the output, the templates,
+    and the tool versions."""
     h = hashlib.sha256()
     root = Path(__file__).parent
-    for path in sorted(list(root.glob("*.py")) + list(TEMPLATES.glob("*"))):
+    for path in [root / m for m in DERIVATION_MODULES] + sorted(TEMPLATES.glob("*")):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(f"casadi {ca.__version__} symengine {se.__version__} sympy {sympy.__version__}".encode())
@@ -150,6 +156,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         "roles": m.config.roles,
         "sizes": {"p": p, "r1": len(par.theta1[0]), "r2": len(par.theta2[0]), "N": n},
         "c_prefix": prefix,
+        "numpy_module": "numpy_functions.py",
         "c_sources": [f"{prefix}_functions.c", f"{prefix}_kernel.c"],
         "c_headers": [f"{prefix}_functions.h", f"{prefix}_kernel.h"],
         "functions": {name: dict(sig(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
@@ -231,7 +238,7 @@ def main(argv: list[str]) -> int:
                     return 1
                 diff = compare(args.out, fresh)
                 if diff:
-                    print("vsgen derive --check: generated/ is stale (run `vsgen derive`):\n"
+                    print(f"vsgen derive --check: {args.out} is stale (run `vsgen derive`):\n"
                           + "\n".join(diff), file=sys.stderr)
                     return 1
                 print(f"vsgen derive --check: {args.out} is up to date")

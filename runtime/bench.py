@@ -63,8 +63,8 @@ TARGETS = {
     "ctypes_overhead_us": ("<=", 3.0),
     "compile_s": ("<=", 30.0),
     "sim_c_s": ("<=", 1.0),
-    "sweep_runs_per_min": (">=", 40.0),   # 200 runs of S1 (10 s) in <= 5 min
 }
+EXTRA_TARGETS = {"sweep_projected_200_runs_s": ("<=", 300.0)}   # 200 runs of S1 in <= 5 min
 
 UNITS = {"_s": "s", "_us": "us", "_per_min": "1/min"}
 
@@ -452,6 +452,7 @@ class Bench:
 
     def step(self) -> None:
         from .backends import load_backend
+        from .backends.base import ClosedLoopState
         from .backends.closed_loop import update_terms
         _log("step: loading the C backend (compiles into the user cache if needed)")
         t0 = time.perf_counter()
@@ -464,64 +465,64 @@ class Bench:
         F = lambda a: np.ascontiguousarray(np.asarray(a, float).ravel(order="F"))  # noqa: E731
         R, x, J, p, pd, th, G = (F(st[n]) for n in ("R", "x", "J", "p", "p_d", "th", "G"))
         k, alpha, umax = st["k"], st["alpha"], st["u_max"]
+        sc_ = st["scenario"]
+        samplers: dict[str, Callable[[], float]] = {}
+        notes: dict[str, str] = {}
 
-        # inputs file of the C program
+        # 1. the C timing program (one process per sample; linked against the backend's library)
         inputs = self.tmp / "step_inputs.bin"
         np.concatenate([R, x, J, p, pd, th, G, [k, alpha, umax], st["x_state"],
                         st["params"]]).astype(np.float64).tofile(inputs)
         _sources, folder, _ = self._sources()
         scale = 20 if self.quick else 1
         counts = {"step": 10000, "core": 10000, "rhs": 2000, "sim": 1000}
+        keys = {"step": "c_step_us", "core": "c_core_us", "rhs": "c_rhs_us", "sim": "c_sim_step_us"}
         progs = {"default": TimingProgram(folder, prefix, be.library_path, self.tmp, "default")}
         if self.o2_library is not None:
             progs["O2"] = TimingProgram(folder, prefix, self.o2_library, self.tmp, "O2")
         self.extra["c_timing_program"] = progs["default"].cmd
         c_out: dict[str, Any] = {}
-        keys = {"step": "c_step_us", "core": "c_core_us", "rhs": "c_rhs_us",
-                "sim": "c_sim_step_us"}
         for mode, key in keys.items():
             for lib_name, prog in progs.items():
                 if lib_name == "O2" and mode not in ("step", "core"):
                     continue
                 n = max(50, counts[mode] // scale)
-                _log(f"step: C timing program, {mode} ({lib_name} flags), {self.batches} x {n} calls")
-                samples, extra = prog.run(mode, n, self.batches, inputs)
                 name = key if lib_name == "default" else key.replace("_us", "_O2_us")
-                self.record(name, samples, f"C loop of {n} calls, {lib_name} flags")
+                _sample, extra = prog.run(mode, n, 1, inputs)    # warm-up, and its outputs
                 if lib_name == "default":
                     c_out.update(extra)
+                samplers[name] = (lambda prog=prog, mode=mode, n=n:
+                                  prog.run(mode, n, 1, inputs)[0][0])
+                notes[name] = f"C loop of {n} calls, {lib_name} flags"
 
-        # ctypes: the same entry point, and a trivial call
+        # 2. ctypes: the same entry point, and a trivial call
         lib = be.lib
         proto = ct.CFUNCTYPE(ct.c_int, *([DP] * 7 + [ct.c_double] * 3 + [DP] * 6 + [LP]))
         f = proto((f"{prefix}_controller_step", lib))
-        work = np.zeros(ct.CFUNCTYPE(ct.c_int)((f"{prefix}_work_size", lib))())
+        trivial = ct.CFUNCTYPE(ct.c_int)((f"{prefix}_work_size", lib))
+        work = np.zeros(trivial())
         iwork = np.zeros(max(1, ct.CFUNCTYPE(ct.c_int)((f"{prefix}_iwork_size", lib))()), np.int64)
         u, ph, zh, td, Gd = np.zeros(6), np.zeros(2 * be.n_points), np.zeros(be.n_points), \
             np.zeros(P), np.zeros(P * P)
         ptr = lambda a: a.ctypes.data_as(DP)  # noqa: E731
         args = (ptr(R), ptr(x), ptr(J), ptr(p), ptr(pd), ptr(th), ptr(G), k, alpha, umax,
                 ptr(u), ptr(ph), ptr(zh), ptr(td), ptr(Gd), ptr(work), iwork.ctypes.data_as(LP))
-        _log("step: controller_step through ctypes")
-        self.record("c_step_ctypes_us", time_per_call(lambda: f(*args), self.batches,
-                                                      0.01 if self.quick else 0.2),
-                    "ctypes call of controller_step, preallocated buffers")
-        trivial = ct.CFUNCTYPE(ct.c_int)((f"{prefix}_work_size", lib))
-        self.record("ctypes_overhead_us", time_per_call(trivial, self.batches,
-                                                        0.005 if self.quick else 0.1),
-                    f"ctypes call of {prefix}_work_size() (includes the Python loop)")
-        if "c_step_us" in self.stats and "c_core_us" in self.stats:
-            self.extra["c_step_minus_core_us"] = self.median("c_step_us") - self.median("c_core_us")
+        f(*args)
         u_c, td_c = u.copy(), td.copy()
         if "u" in c_out:
-            d = max(_rel(c_out["u"], u_c), _rel(c_out["td"], td_c))
-            self.extra["agreement_c_program_vs_ctypes"] = d
+            self.extra["agreement_c_program_vs_ctypes"] = max(_rel(c_out["u"], u_c),
+                                                              _rel(c_out["td"], td_c))
         if "cu" in c_out:   # the timed core computes what the backend's core does
             cu, cp = be.call("core", st["R"], st["x"], st["J"], st["p"], st["p_d"], st["th"], k)[:2]
             self.extra["agreement_c_core_vs_backend"] = max(_rel(c_out["cu"], cu),
                                                             _rel(c_out["cp"], cp))
+        bs = 0.01 if self.quick else 0.2
+        samplers["c_step_ctypes_us"] = PySampler(lambda: f(*args), bs)
+        notes["c_step_ctypes_us"] = "ctypes call of controller_step, preallocated buffers"
+        samplers["ctypes_overhead_us"] = PySampler(trivial, bs / 2)
+        notes["ctypes_overhead_us"] = f"ctypes call of {prefix}_work_size() (Python loop included)"
 
-        # Python routes on the public API
+        # 3. the same step from Python on each backend's public API
         Rm, xm, Jm, pm, pdm = st["R"], st["x"], st["J"], st["p"], st["p_d"]
         thm, Gm = st["th"], st["G"]
 
@@ -546,28 +547,30 @@ class Bench:
                 continue
             fn = route(b)
             uu, (tdd, _g, _gi) = fn()
-            self.extra[f"agreement_{name}_vs_c"] = max(_rel(uu, u_c), _rel(tdd, td_c))
-            _log(f"step: {name} backend from Python")
-            self.record(key, time_per_call(fn, self.batches, 0.02 if self.quick else 0.3),
-                        f"{name}: control + predict + regressors + numpy update_terms")
+            self.extra[f"agreement_{name}_api_vs_c"] = max(_rel(uu, u_c), _rel(tdd, td_c))
+            samplers[key] = PySampler(fn, 2 * bs)
+            notes[key] = f"{name}: control + predict + regressors + numpy update_terms"
+
+        # 4. one RK4 step of the C closed loop through CClosedLoop.step (what simulate calls)
+        loop_be = be.closed_loop(sc_.A_bar, sc_.R_c, sc_.p_c, sc_.x_p, sc_.dh, sc_.p_d, k,
+                                 alpha, sc_.controller.epsilon, umax)
+        state = ClosedLoopState(st["x_state"].copy(), P)
+        samplers["c_sim_step_ctypes_us"] = PySampler(lambda: loop_be.step(state, 1e-3), 2 * bs)
+        notes["c_sim_step_ctypes_us"] = "CClosedLoop.step: one RK4 step in C + Python wrapping"
+
+        _log(f"step: {self.batches} interleaved rounds of {len(samplers)} measurements")
+        for key, samples in interleaved(samplers, self.batches).items():
+            self.record(key, samples, notes[key])
+        self.extra["c_step_minus_core_us"] = self.median("c_step_us") - self.median("c_core_us")
         self.ratio("casadi_over_c", "casadi_step_us", "c_step_us")
         self.ratio("numpy_over_c", "numpy_step_us", "c_step_us")
         self.ratio("casadi_over_c_ctypes", "casadi_step_us", "c_step_ctypes_us")
         self.ratio("numpy_over_c_ctypes", "numpy_step_us", "c_step_ctypes_us")
+        self.ratio("casadi_over_c_api", "casadi_step_us", "c_api_step_us")
         self.ratio("c_ctypes_over_c", "c_step_ctypes_us", "c_step_us")
         self.ratio("c_step_O2_over_default", "c_step_O2_us", "c_step_us")
         self.ratio("c_core_O2_over_default", "c_core_O2_us", "c_core_us")
-        # the ctypes closed-loop step (one RK4 step through CClosedLoop.step)
-        loop_be = be.closed_loop(st["scenario"].A_bar, st["scenario"].R_c, st["scenario"].p_c,
-                                 st["scenario"].x_p, st["scenario"].dh, st["scenario"].p_d, k,
-                                 alpha, st["scenario"].controller.epsilon, umax)
-        from .backends.base import ClosedLoopState
-        state = ClosedLoopState(st["x_state"].copy(), P)
-        _log("step: CClosedLoop.step (one RK4 step through ctypes)")
-        self.record("c_sim_step_ctypes_us",
-                    time_per_call(lambda: loop_be.step(state, 1e-3), self.batches,
-                                  0.02 if self.quick else 0.3),
-                    "CClosedLoop.step: RK4 step in C + Python wrapping")
+        self.ratio("c_sim_step_ctypes_over_c", "c_sim_step_ctypes_us", "c_sim_step_us")
 
     # -- simulation ---------------------------------------------------------------------------
     def sim(self) -> None:
@@ -577,7 +580,7 @@ class Bench:
         T = float(s.integrator.T)
         try:
             from .simulate import Simulation
-            driver = "vsgen.runtime.simulate.Simulation(...).run()"
+            driver = "vsgen.runtime.simulate.Simulation(...).run(), backend loaded beforehand"
         except ImportError as exc:
             Simulation = None  # noqa: N806
             driver = f"closed loop driven directly (simulate not importable: {exc}); Γ(0) = 1e-6·I"
@@ -585,43 +588,46 @@ class Bench:
         horizons = {"c": 0.5 if self.quick else T,
                     "casadi": 0.05 if self.quick else 0.5,
                     "numpy": 0.05 if self.quick else 0.5}
-        extrapolated: dict[str, Any] = {}
+        routes: dict[str, tuple[Any, Any, float]] = {}
         for route, h in horizons.items():
             try:
                 be = load_backend(CONFIG, route)
             except Exception as exc:  # noqa: BLE001
                 self.notes.append(f"sim_{route}_s: backend unavailable: {exc}")
                 continue
-            s_h = s if h == T else sc.replace(s, integrator__T=h)
-            factor = T / h
-            samples, status = [], None
-            for r in range(self.repeat):
-                _log(f"sim {route} {r + 1}/{self.repeat}: S1, {h:g} s of {T:g} s")
+            routes[route] = (be, s if h == T else sc.replace(s, integrator__T=h), T / h)
+        samples: dict[str, list[float]] = {r: [] for r in routes}
+        for rep in range(self.repeat):             # interleaved: c, casadi, numpy, c, ...
+            for route, (be, s_h, factor) in routes.items():
+                _log(f"sim {route} {rep + 1}/{self.repeat}: S1, {s_h.integrator.T:g} s of {T:g} s")
                 if Simulation is not None:
                     t0 = time.perf_counter()
                     simu = Simulation(s_h, backend=be)
                     t1 = time.perf_counter()
                     res = simu.run()
                     t2 = time.perf_counter()
-                    status = res.summary.get("status")
-                    n_steps = simu.n_steps
+                    status, n_steps = res.summary.get("status"), simu.n_steps
                 else:
                     t0, t1, t2, n_steps = self._drive(be, s_h)
-                samples.append((t1 - t0) + (t2 - t1) * factor)
-            self.extra[f"sim_{route}_status"] = status
-            self.extra[f"sim_{route}_steps_run"] = n_steps
+                    status = None
+                samples[route].append((t1 - t0) + (t2 - t1) * factor)
+                self.extra[f"sim_{route}_status"] = status
+                self.extra[f"sim_{route}_steps_run"] = n_steps
+        extrapolated: dict[str, Any] = {}
+        for route, (be, s_h, factor) in routes.items():
             note = f"S1 {T:g} s at dt = {s.integrator.dt:g}, {s.integrator.method}"
             if factor != 1.0:
-                extrapolated[route] = {"horizon_s": h, "factor": factor,
+                extrapolated[route] = {"horizon_s": s_h.integrator.T, "factor": factor,
                                        "rule": "setup + run time × T/horizon"}
-                note += f" (extrapolated ×{factor:g} from {h:g} s)"
-            self.record(f"sim_{route}_s", samples, note)
+                note += f" (extrapolated ×{factor:g} from {s_h.integrator.T:g} s)"
+            self.record(f"sim_{route}_s", samples[route], note)
         self.extra["sim_extrapolated"] = extrapolated or False
         self.ratio("sim_casadi_over_c", "sim_casadi_s", "sim_c_s")
         self.ratio("sim_numpy_over_c", "sim_numpy_s", "sim_c_s")
-        if "c_sim_step_us" in self.stats:
-            self.extra["sim_c_kernel_floor_s"] = self.median("c_sim_step_us") * 1e-6 * \
-                round(T / s.integrator.dt)
+        n = round(T / s.integrator.dt)
+        for key, what in (("c_sim_step_us", "kernel"), ("c_sim_step_ctypes_us", "ctypes")):
+            if key in self.stats:   # what 10 000 RK4 steps cost without the simulator around them
+                self.extra[f"sim_c_{what}_floor_s"] = self.median(key) * 1e-6 * n
 
     @staticmethod
     def _drive(be, s):
@@ -645,27 +651,57 @@ class Bench:
             self.notes.append("sweep_runs_per_min: skipped (vsgen.runtime.sweep does not exist yet)")
             return
         runs = 2 if self.quick else 8
-        samples = []
+        campaign, command, per_run, workers = [], [], [], None
         for r in range(self.repeat):
             with tempfile.TemporaryDirectory(prefix="vsgen-bench-sweep-", dir=self.tmp) as d:
+                folder = Path(d) / "sweep"
                 base = [sys.executable, "-m", "vsgen.runtime.cli", "sweep", SCENARIO,
-                        "--runs", str(runs), "--seed", "1"]
+                        "--runs", str(runs), "--seed", "1"] + (["--T", "1"] if self.quick else [])
                 _log(f"sweep {r + 1}/{self.repeat}: {runs} runs of S1")
                 t0 = time.perf_counter()
-                proc = subprocess.run(base + ["--out", str(Path(d) / "sweep")], cwd=d,
+                proc = subprocess.run(base + ["--out", str(folder), "--no-progress"], cwd=d,
                                       capture_output=True, text=True)
-                if proc.returncode == 2 and "--out" in proc.stderr:
+                if proc.returncode == 2 and "usage" in proc.stderr:   # an older command line
                     t0 = time.perf_counter()
                     proc = subprocess.run(base, cwd=d, capture_output=True, text=True)
                 wall = time.perf_counter() - t0
-            if proc.returncode != 0:
-                msg = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["?"]
-                self.extra["sweep"] = f"failed (exit {proc.returncode}): {msg[0]}"
-                self.notes.append(f"sweep_runs_per_min: `vsgen sweep` failed: {msg[0]}")
-                return
-            samples.append(runs / wall * 60.0)
-        self.extra["sweep"] = f"`vsgen sweep S1 --runs {runs} --seed 1`, process start included"
-        self.record("sweep_runs_per_min", samples, f"{runs} runs of S1 per campaign, wall clock")
+                if proc.returncode != 0:
+                    msg = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["?"]
+                    self.extra["sweep"] = f"failed (exit {proc.returncode}): {msg[0]}"
+                    self.notes.append(f"sweep_runs_per_min: `vsgen sweep` failed: {msg[0]}")
+                    return
+                command.append(runs / wall * 60.0)
+                summary = folder / "summary.json"
+                if summary.exists():
+                    sm = json.loads(summary.read_text())
+                    if sm.get("runs_per_minute_this_session"):
+                        campaign.append(float(sm["runs_per_minute_this_session"]))
+                    workers = sm.get("workers") or workers
+                journal = folder / "results.jsonl"
+                if journal.exists():
+                    for line in journal.read_text().splitlines():
+                        with contextlib.suppress(ValueError, TypeError):
+                            w = json.loads(line).get("wall_s")
+                            if w:
+                                per_run.append(float(w))
+        cmd = f"`vsgen sweep S1 --runs {runs} --seed 1{' --T 1' if self.quick else ''}`"
+        if campaign:
+            self.record("sweep_runs_per_min", campaign,
+                        f"{cmd}: campaign throughput (summary.json, local cluster start included)")
+            self.record("sweep_command_runs_per_min", command, f"{cmd}: wall of the whole command")
+        else:
+            self.record("sweep_runs_per_min", command, f"{cmd}: wall of the whole command")
+        if per_run and not self.quick:
+            self.record("sweep_run_s", per_run, "one S1 run inside a worker (results.jsonl wall_s)")
+            w = int(workers or os.cpu_count() or 1)
+            med = self.median("sweep_run_s")
+            total_min = runs / self.median("sweep_runs_per_min")
+            overhead = max(0.0, total_min * 60.0 - runs * med / w)
+            self.extra["sweep_workers"] = w
+            self.extra["sweep_projected_200_runs_s"] = overhead + 200 * med / w
+            self.extra["sweep_projection"] = ("campaign start + 200 × median run / workers, "
+                                              "from this campaign")
+        self.extra["sweep"] = f"{cmd} in a subprocess, {self.repeat} campaign(s)"
 
 
 def _rel(a, b) -> float:
@@ -687,14 +723,18 @@ def _fmt(v: float) -> str:
 
 
 def table(result: dict[str, Any]) -> str:
-    lines = ["figure                  median       min       p25       p75    n  unit  target"]
+    lines = [f"{'figure':<28} {'median':>9} {'min':>9} {'p25':>9} {'p75':>9} {'n':>4}  unit  target"]
     for key, st in result["stats"].items():
         tgt = ""
         if key in result["targets"]:
             t = result["targets"][key]
             tgt = f"{t['op']} {t['limit']:g} {'ok' if t['met'] else 'MISSED'}"
-        lines.append(f"{key:<22} {_fmt(st['median']):>9} {_fmt(st['min']):>9} {_fmt(st['p25']):>9} "
+        lines.append(f"{key:<28} {_fmt(st['median']):>9} {_fmt(st['min']):>9} {_fmt(st['p25']):>9} "
                      f"{_fmt(st['p75']):>9} {st['n']:>4}  {st['unit']:<5} {tgt}")
+    if result["targets"]:
+        lines += ["", "targets of the issues (medians)"]
+        lines += [f"  {k:<28} {_fmt(t['value']):>9} {t['op']} {t['limit']:g}  "
+                  f"{'ok' if t['met'] else 'MISSED'}" for k, t in result["targets"].items()]
     if result["ratios"]:
         lines += ["", "ratios (medians of this run)"]
         lines += [f"  {k:<28} {_fmt(v):>9}" for k, v in result["ratios"].items()]
@@ -725,6 +765,13 @@ def run(quick: bool = False, repeat: int | None = None, only: list[str] | None =
     with tempfile.TemporaryDirectory(prefix="vsgen-bench-") as tmp:
         b = Bench(quick, repeat, only, Path(tmp))
         info = machine(cc)
+        with contextlib.suppress(Exception):   # which generated code was measured
+            import hashlib
+            sources, _folder, _prefix = b._sources()
+            h = hashlib.sha256()
+            for src in sorted(sources):
+                h.update(src.read_bytes())
+            b.extra["generated_c_sha256"] = h.hexdigest()[:16]
         for section in SECTIONS:           # fixed order: compile before step (the -O2 library)
             if section not in only:
                 continue
@@ -736,10 +783,10 @@ def run(quick: bool = False, repeat: int | None = None, only: list[str] | None =
     with contextlib.suppress(OSError, AttributeError):
         info["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     targets = {}
-    for key, (op, limit) in TARGETS.items():
-        m = b.median(key)
+    for key, (op, limit) in {**TARGETS, **EXTRA_TARGETS}.items():
+        m = b.median(key) if key in TARGETS else b.extra.get(key)
         if m is not None:
-            targets[key] = {"op": op, "limit": limit,
+            targets[key] = {"value": m, "op": op, "limit": limit,
                             "met": bool(m <= limit if op == "<=" else m >= limit)}
     out: dict[str, Any] = {k: st["median"] for k, st in b.stats.items()}
     out.update(b.ratios)

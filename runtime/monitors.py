@@ -12,7 +12,8 @@ Before the run (:meth:`HealthMonitor.pre_run`, events at t = 0)
     α ≥ max z).
   * ``predicted_depth_below_epsilon`` (some ẑ_i(0) < ε), ``sign_flip`` (sign-branch guard).
 
-Every sample (:meth:`HealthMonitor.sample`; the first four stop the run, in this order)
+Every sample (:meth:`HealthMonitor.sample`; the first three stop the run, checked in this
+order)
   * ``diverged``: a non-finite state/output, RMS error > ``diverge_factor`` × its initial value
     (or × ``tol_px`` if that is larger), a pixel coordinate beyond ``pixel_limit`` in magnitude,
     or chatter, the signature of a gain above the discrete stability limit: the applied u
@@ -167,7 +168,8 @@ class HealthMonitor:
         if not self.stability_number <= limit:
             self.event(0.0, "gain_above_stability_limit",
                        f"{what} = {self.stability_number:.3g} exceeds the {method} stability "
-                       f"limit {limit} at t = 0: the discrete loop may diverge (lower the gain or dt)",
+                       f"limit {limit} at t = 0: the discrete loop may diverge (lower the gain "
+                       "or dt)",
                        value=self.stability_number, limit=limit)
         self.alpha = alpha
         zmax = float(np.max(z0))

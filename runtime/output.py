@@ -103,6 +103,10 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"cannot store a {type(obj).__name__} as JSON")
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 @contextlib.contextmanager
 def atomic_target(path: os.PathLike[str] | str) -> Iterator[BinaryIO]:
     """Open a temporary file beside ``path``; on success fsync and ``os.replace`` it onto ``path``."""
@@ -110,6 +114,7 @@ def atomic_target(path: os.PathLike[str] | str) -> Iterator[BinaryIO]:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)          # mkstemp makes 0600; results are ordinary files
         with os.fdopen(fd, "wb") as fh:
             yield fh
             fh.flush()

@@ -525,7 +525,10 @@ _RESOLVED_KEYS = ("name", "description", "configuration", "robot", "camera", "tr
 
 
 def _resolved_to_input(d: Mapping[str, Any]) -> dict[str, Any]:
+    # "run" records how a run was made (backend, controller, version): not part of the scenario
     for k in d:
+        if k == "run":
+            continue
         if k not in _RESOLVED_KEYS:
             raise ScenarioError(k, f"unknown key in a resolved scenario; allowed keys: "
                                    f"{', '.join(_RESOLVED_KEYS)}")

@@ -338,7 +338,8 @@ class Simulation:
         log["proj_active"][i] = info.get("proj_active", 0)
 
     def _check(self, i: int, t: float, q: NDArray[np.float64], info: dict[str, Any],
-               theta_hat: NDArray[np.float64], V: float | None, extra_finite: bool = True) -> str | None:
+               theta_hat: NDArray[np.float64], V: float | None,
+               extra_finite: bool = True) -> str | None:
         e = info["e"]
         rms = math.sqrt(float(e @ e) / self.scenario.n_points)
         u = info["u"]
@@ -444,7 +445,8 @@ class Simulation:
         lam, u_max, p_d = ctl.ibvs_gain, ctl.u_max, s.p_d
         A, Rc, pc, X, dh = s.A_bar, s.R_c, s.p_c, s.x_p, s.dh
 
-        def f(q: NDArray[np.float64], full: bool = False) -> tuple[NDArray[np.float64], dict[str, Any] | None]:
+        def f(q: NDArray[np.float64],
+              full: bool = False) -> tuple[NDArray[np.float64], dict[str, Any] | None]:
             R_r, x_r = be.fkine(q, dh)
             J = be.jacob0(q, dh)
             p, z = be.pixels(A, Rc, pc, X, R_r, x_r)
@@ -552,8 +554,8 @@ class Simulation:
             "gamma0_target": ctl.gamma0_target if ctl.gamma0 == "group" and self.alpha else None,
             "stability_limit": STABILITY_LIMIT[self.method],
             "stability_number_goal": self.stability_goal,
-            "theta_hat_rel_change": _fin(float(np.linalg.norm(th[-1] - th[0])
-                                               / max(np.linalg.norm(th[0]), 1e-300))) if m else None,
+            "theta_hat_rel_change": _fin(float(np.linalg.norm(th[-1] - th[0]) / max(
+                np.linalg.norm(th[0]), 1e-300))) if m else None,
             "depth_rel_error_final": ([_fin(float(v)) for v in
                                        (traj["z_hat"][-1] - traj["z"][-1]) / traj["z"][-1]]
                                       if m else None),

@@ -67,7 +67,7 @@ def check_folder(out: Path, campaign: Campaign) -> dict[int, dict[str, Any]]:
     """
     if out.exists() and not out.is_dir():
         raise SweepError("--out", f"{out} exists and is not a folder")
-    if not out.is_dir() or not any(out.iterdir()):
+    if not out.is_dir() or not any(p.name != LOCK_FILE for p in out.iterdir()):
         return {}
     spec_path = out / SPEC_FILE
     if not spec_path.is_file():
@@ -109,6 +109,8 @@ def _locked(out: Path) -> Iterator[None]:
             raise SweepError("--out", f"{out} is in use by another vsgen sweep") from None
         yield
     finally:
+        with contextlib.suppress(OSError):
+            os.unlink(out / LOCK_FILE)
         fh.close()
 
 
@@ -261,6 +263,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
     f = load_sweep_file(args.file) if args.file else {}
+    scn = f.get("scenario")
+    if isinstance(scn, str) and not Path(scn).is_absolute() and (Path(args.file).parent / scn).is_file():
+        f["scenario"] = str(Path(args.file).parent / scn)  # relative to the sweep file
     vary = dict(f.get("vary", {}))
     for item in args.vary:
         name, sep, dist = item.partition("=")
@@ -293,6 +298,7 @@ def _print_summary(res: CampaignResult) -> None:
 
 def sweep_main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
+    out: Path | None = None
     try:
         opts = _options(args)
         if args.workers is not None and args.workers < 1:
@@ -306,8 +312,11 @@ def sweep_main(argv: list[str]) -> int:
         print(f"vsgen sweep: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"vsgen sweep: interrupted; finished runs are kept in {out}: run the same "
-              f"command with --out {out} to continue", file=sys.stderr)
+        if out is not None and (out / JOURNAL_FILE).exists():
+            print(f"vsgen sweep: interrupted; finished runs are kept in {out}: run the same "
+                  f"command with --out {out} to continue", file=sys.stderr)
+        else:
+            print("vsgen sweep: interrupted before any run finished", file=sys.stderr)
         return 130
     _print_summary(res)
     return 0

@@ -59,7 +59,7 @@ def statistics(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 def _save(fig: Any, path: Path) -> Path:
     try:
         with atomic_target(path) as fh:
-            fig.savefig(fh, format="png", dpi=DPI, bbox_inches="tight")
+            fig.savefig(fh, format="png", dpi=DPI)
     finally:
         plt.close(fig)
     return path
@@ -127,8 +127,9 @@ def _varied(records: Sequence[Mapping[str, Any]], fields: Sequence[str], title: 
     n = max(1, len(fields))
     ncol = min(3, n)
     nrow = math.ceil(n / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.9 * nrow), squeeze=False,
-                             layout="constrained")
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.9 * nrow + 0.6), squeeze=False)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.5 / (2.9 * nrow + 0.6) + 0.04,
+                        top=1 - 0.6 / (2.9 * nrow + 0.6), hspace=0.55, wspace=0.3)
     ok = np.array([r.get("status") in SUCCESS for r in records], dtype=bool)
     for ax, f in zip(axes.flat, fields):
         vals = [r.get("values", {}).get(f) for r in records]

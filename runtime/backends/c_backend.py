@@ -21,6 +21,7 @@ class _CFunction:
     """One CasADi-generated C function with its buffers."""
 
     def __init__(self, lib, cname: str, in_sizes: list[int], out_sizes: list[int]):
+        self.name = cname
         self.f = getattr(lib, cname)
         self.f.restype = ct.c_int
         sz = [ct.c_longlong() for _ in range(4)]
@@ -38,7 +39,7 @@ class _CFunction:
         for buf, a in zip(self.ins, flat):
             buf[:] = a
         if self.f(self.arg, self.res, self._iw, self._w, 0) != 0:
-            raise BackendError("generated function returned an error")
+            raise BackendError(f"generated function {self.name} returned an error")
         return [o.copy() for o in self.outs]
 
 

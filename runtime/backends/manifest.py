@@ -67,7 +67,11 @@ def load_manifest(root: Path | None = None) -> Manifest:
             if not (root / name / spec["file"]).exists():
                 raise BackendError(f"manifest names {name}/{spec['file']} for '{fn}', but the file is "
                                    f"missing: the manifest does not match generated/; run `vsgen derive`")
-        for src in c["c_sources"] + c["c_headers"]:
+        for src in c["c_sources"] + c["c_headers"] + [c["numpy_module"]]:
             if not (root / name / src).exists():
                 raise BackendError(f"manifest names {name}/{src}, but the file is missing; run `vsgen derive`")
+    for fn, rel in data.get("robot", {}).get("functions", {}).items():
+        if not (root / rel).exists():
+            raise BackendError(f"manifest names {rel} for the robot function '{fn}', but the file is "
+                               f"missing: the manifest does not match generated/; run `vsgen derive`")
     return Manifest(root, data)

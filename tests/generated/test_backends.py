@@ -17,7 +17,6 @@ import symengine as se
 
 from vsgen.derive.geometry import CONFIGURATIONS
 from vsgen.derive.model import Model
-from vsgen.runtime import scenario as scenarios
 from vsgen.runtime.backends import BackendError, load_backend
 from vsgen.runtime.backends import compile as compile_mod
 from vsgen.runtime.backends.c_backend import CBackend
@@ -344,11 +343,11 @@ def test_kernel_controller_step_matches_numpy_update_terms(backends, samples, cf
     assert n_scaled == (20 if saturate else 0)
 
 
-def _s1_loops(backends):
-    cfg = "camera_in_hand"
+def _loops(backends, name: str, cfg: str):
     c, cas = backends[cfg]["c"], backends[cfg]["casadi"]
-    sim = Simulation("S1", backend=c)
+    sim = Simulation(name, backend=c)
     s, ctl = sim.scenario, sim.scenario.controller
+    assert s.configuration == cfg and s.integrator.method == "rk4"
     args = (s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, sim.alpha, ctl.epsilon, ctl.u_max)
     loops = {b.name: b.closed_loop(*args, adapt=True) for b in (c, cas)}
     G0 = np.diag(sim.gamma0_diag)
@@ -356,12 +355,13 @@ def _s1_loops(backends):
     return loops, states, float(s.integrator.dt), c.p
 
 
-def test_c_closed_loop_matches_casadi_over_20_rk4_steps_of_S1(backends):
-    loops, states, dt, p = _s1_loops(backends)
+@pytest.mark.parametrize("name, cfg", [("S1", "camera_in_hand"), ("S2", "fixed_camera")])
+def test_c_closed_loop_matches_casadi_over_20_rk4_steps(backends, name, cfg):
+    loops, states, dt, p = _loops(backends, name, cfg)
+    assert type(loops["c"]).__name__ == "CClosedLoop" and type(loops["casadi"]).__name__ == "PythonClosedLoop"
     assert np.array_equal(states["c"].x, states["casadi"].x)
     blocks = {"q": slice(0, 6), "theta_hat": slice(6, 6 + p), "Gamma": slice(6 + p, 6 + p + p * p),
               "Gamma_inv": slice(6 + p + p * p, None)}
-    moved = 0.0
     x0 = states["c"].x.copy()
     for step in range(20):
         infos = {}
@@ -369,15 +369,16 @@ def test_c_closed_loop_matches_casadi_over_20_rk4_steps_of_S1(backends):
             states[k], infos[k] = loops[k].step(states[k], dt, method="rk4")
         for key in ("u", "p", "z", "p_hat", "z_hat", "e"):
             err = rel_err(infos["c"][key], infos["casadi"][key])
-            assert err <= 1e-9, f"step {step} info {key}: relative error {err:.3g}"
+            assert err <= 1e-9, f"{name} step {step} info {key}: relative error {err:.3g}"
         assert infos["c"]["scale"] == pytest.approx(infos["casadi"]["scale"], rel=1e-9)
         assert infos["c"]["proj_active"] == infos["casadi"]["proj_active"]
-        for name, sl in blocks.items():
+        for blk, sl in blocks.items():
             err = rel_err(states["c"].x[sl], states["casadi"].x[sl])
-            assert err <= 1e-9, f"after step {step + 1}: {name} relative error {err:.3g}"
+            assert err <= 1e-9, f"{name} after step {step + 1}: {blk} relative error {err:.3g}"
     moved = np.max(np.abs(states["c"].x[6:6 + p] - x0[6:6 + p])) / np.max(np.abs(x0[6:6 + p]))
     assert moved > 1e-9, "Θ̂ did not change: the comparison would be vacuous"
     assert np.max(np.abs(states["c"].q - x0[:6])) > 1e-6
+    assert np.max(np.abs(states["c"].Gamma - x0[6 + p:6 + p + p * p].reshape(p, p, order="F"))) > 0
 
 
 # --- bad input -----------------------------------------------------------------------------
@@ -443,14 +444,8 @@ MISSING = [
     "camera_in_hand/regressors.casadi",
     "fixed_camera/vsgen_fixed_camera_kernel.c",
     "fixed_camera/vsgen_fixed_camera_functions.h",
-    pytest.param("robot/jacob0.casadi", marks=pytest.mark.xfail(
-        strict=True, raises=RuntimeError,
-        reason="BUG: load_manifest does not check the robot files the manifest names, and "
-               "CasadiBackend lets casadi's RuntimeError through (casadi_backend.py, _robot_fns)")),
-    pytest.param("fixed_camera/numpy_functions.py", marks=pytest.mark.xfail(
-        strict=True, raises=FileNotFoundError,
-        reason="BUG: NumpyBackend lets FileNotFoundError through for a missing numpy_functions.py "
-               "(numpy_backend.py __init__; the manifest does not list the file either)")),
+    "robot/jacob0.casadi",
+    "fixed_camera/numpy_functions.py",
 ]
 
 

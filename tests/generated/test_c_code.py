@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vsgen.runtime import scenario as scenarios
 from vsgen.runtime.backends import load_backend
 from vsgen.runtime.backends.manifest import load_manifest
 from vsgen.runtime.simulate import Simulation

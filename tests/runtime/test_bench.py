@@ -59,7 +59,8 @@ def test_quick_spread_and_machine(quick) -> None:
     assert d["settings"]["quick"] is True
     assert d["ratios"]["casadi_over_c"] == pytest.approx(d["casadi_step_us"] / d["c_step_us"])
     # the timed routes compute the same step
-    for key in ("agreement_casadi_vs_c", "agreement_numpy_vs_c", "agreement_c_program_vs_ctypes"):
+    for key in ("agreement_casadi_api_vs_c", "agreement_numpy_api_vs_c", "agreement_c_api_vs_c",
+                "agreement_c_program_vs_ctypes", "agreement_c_core_vs_backend"):
         assert d["extra"][key] < 1e-9, (key, d["extra"][key])
 
 

@@ -379,3 +379,20 @@ def test_resolved_form_rejects_unknown_keys():
     with pytest.raises(ScenarioError) as e:
         sc.from_dict(d)
     assert e.value.field == "extra"
+
+
+def test_resolved_json_with_run_record_loads(tmp_path):
+    """A run's scenario.json carries a `run` table (backend, controller); it must load as is."""
+    import json
+    from vsgen.runtime import scenario as sc
+    s1 = sc.load("S1")
+    d = s1.to_dict()
+    d["run"] = {"backend": "c", "controller": "adaptive"}
+    path = tmp_path / "scenario.json"
+    path.write_text(json.dumps(d))
+    assert sc.load(path) == s1
+    d["bogus"] = 1
+    path.write_text(json.dumps(d))
+    with pytest.raises(sc.ScenarioError) as ei:
+        sc.load(path)
+    assert ei.value.field == "bogus"

@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,7 +155,8 @@ def test_scalar_gamma0_and_auto_alpha(backends):
     sim = Simulation(s, backends(s.configuration))
     np.testing.assert_array_equal(sim.gamma0_diag, np.full(sim.theta.size, 1e-6))
     assert sim.alpha == pytest.approx(auto_alpha(sim.z0, 0.05))
-    assert sim.alpha == pytest.approx(1 + np.max(sim.z0) ** 2 / 0.05) and sim.alpha >= np.max(sim.z0)
+    assert sim.alpha == pytest.approx(1 + np.max(sim.z0) ** 2 / 0.05)
+    assert sim.alpha >= np.max(sim.z0)
     r = sim.run()
     assert r.summary["alpha"] == sim.alpha and r.summary["alpha_rule"].startswith("auto")
 
@@ -331,7 +331,8 @@ def test_monitor_stall_v_and_projection():
     m = _mon()
     tiny = np.full(6, 1e-6)
     for i in range(700):
-        m.sample(i * 1e-3, P_IN, Z, 5.0, tiny, 1e-6, V=10.0 - i * 1e-3, proj_active=1 if i < 3 else 0)
+        m.sample(i * 1e-3, P_IN, Z, 5.0, tiny, 1e-6, V=10.0 - i * 1e-3,
+                 proj_active=1 if i < 3 else 0)
     assert m.stalled and m.stall_time == pytest.approx(0.501)
     assert [e["kind"] for e in m.events].count("stalled") == 1
     assert m.projection_steps == 3 and [e["kind"] for e in m.events].count("projection") == 1
