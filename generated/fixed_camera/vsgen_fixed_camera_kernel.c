@@ -54,15 +54,28 @@ static void block8(double* restrict out, const double* restrict a, const double*
   out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
 }
 
-/* out[0..8) = sum_k c[k] M[row_k, 0..8) with M of row stride P: c[k] = coef[cidx[k]] and
- * row_k = ridx[k] (or k itself when cidx/ridx are NULL) */
+/* out[0..8) = sum_k coef[cidx[k]] M[ridx[k], 0..8), M with row stride P (sparse rows) */
 static void sum_rows8(double* restrict out, const double* restrict coef, const int* cidx,
                       const int* ridx, int count, const double* restrict M) {
   double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
   int k;
   for (k = 0; k < count; ++k) {
-    const double c = coef[cidx ? cidx[k] : k];
-    const double* restrict m = M + (long)(ridx ? ridx[k] : k) * P;
+    const double c = coef[cidx[k]];
+    const double* restrict m = M + (long)ridx[k] * P;
+    s0 += c * m[0]; s1 += c * m[1]; s2 += c * m[2]; s3 += c * m[3];
+    s4 += c * m[4]; s5 += c * m[5]; s6 += c * m[6]; s7 += c * m[7];
+  }
+  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
+  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+}
+
+/* out[0..8) = sum_k coef[k] M[k, 0..8) over all P rows (dense) */
+static void sum_all_rows8(double* restrict out, const double* restrict coef, const double* restrict M) {
+  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+  int k;
+  for (k = 0; k < P; ++k) {
+    const double c = coef[k];
+    const double* restrict m = M + (long)k * P;
     s0 += c * m[0]; s1 += c * m[1]; s2 += c * m[2]; s3 += c * m[3];
     s4 += c * m[4]; s5 += c * m[5]; s6 += c * m[6]; s7 += c * m[7];
   }
@@ -94,7 +107,7 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
   }
   /* theta_dot = Gamma g and Y = Wbar Gamma (Y[r,:] = sum over row r's nonzeros of Wbar[r,j]
    * Gamma[j,:], Gamma symmetric), eight entries at a time with the sums in registers */
-  for (i = 0; i + 8 <= P; i += 8) sum_rows8(td + i, g, 0, 0, P, Gamma + i);
+  for (i = 0; i + 8 <= P; i += 8) sum_all_rows8(td + i, g, Gamma + i);
   for (; i < P; ++i) {
     double acc = 0.0;
     for (j = 0; j < P; ++j) acc += g[j] * Gamma[(long)j * P + i];
