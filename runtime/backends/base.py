@@ -45,6 +45,17 @@ class ClosedLoopState:
         return ClosedLoopState(self.x.copy(), self.p)
 
     @classmethod
+    def initial(cls, q, theta_hat, Gamma) -> "ClosedLoopState":
+        """The state at t = 0 with Γ⁻¹ computed from Γ (exactly, when Γ is diagonal)."""
+        G = np.asarray(Gamma, float)
+        d = np.diagonal(G)
+        if np.array_equal(G, np.diag(d)):
+            G_inv = np.diag(1.0 / d)
+        else:
+            G_inv = np.linalg.inv(G)
+        return cls.pack(q, theta_hat, G, G_inv)
+
+    @classmethod
     def pack(cls, q, theta_hat, Gamma, Gamma_inv) -> "ClosedLoopState":
         p = len(theta_hat)
         x = np.concatenate([np.asarray(q, float), np.asarray(theta_hat, float),

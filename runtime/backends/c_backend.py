@@ -122,34 +122,39 @@ class CClosedLoop:
         if self.params.size != kern["n_params"]:
             raise BackendError(f"closed loop: {self.params.size} parameters, the kernel expects {kern['n_params']}")
         self.n_state, self.n_info = kern["n_state"], kern["n_info"]
-        self.info = np.zeros(self.n_info)
         self._step = getattr(lib, f"{pre}_sim_step")
-        self._step.argtypes = [DP, DP, ct.c_double, ct.c_int, DP, DP, DP, LP]
+        # raw addresses (c_void_p) keep the per-step call cheap; the arrays are kept alive here
+        VP = ct.c_void_p
+        self._step.argtypes = [VP, VP, ct.c_double, ct.c_int, VP, VP, VP, VP]
         self._rhs = getattr(lib, f"{pre}_rhs")
-        self._rhs.argtypes = [DP, DP, DP, DP, DP, LP]
-        self._pp, self._pi = _ptr(self.params), _ptr(self.info)
-        self._pw, self._piw = _ptr(self.work), self.iwork.ctypes.data_as(LP)
+        self._rhs.argtypes = [VP, VP, VP, VP, VP, VP]
+        self._pp = self.params.ctypes.data
+        self._pw, self._piw = self.work.ctypes.data, self.iwork.ctypes.data
+        self._p_d = np.asarray(p_d, float).copy()
 
     def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
-        G = np.asarray(Gamma0, float)
-        return ClosedLoopState.pack(q0, theta_hat0, G, np.linalg.inv(G))
+        return ClosedLoopState.initial(q0, theta_hat0, Gamma0)
 
-    def _info(self) -> dict:
-        n, i = self.n, self.info
-        u, p = i[:6].copy(), i[6:6 + 2 * n].copy()
-        z = i[6 + 2 * n:6 + 3 * n].copy()
-        p_hat, z_hat = i[6 + 3 * n:6 + 5 * n].copy(), i[6 + 5 * n:6 + 6 * n].copy()
-        return {"u": u, "p": p, "z": z, "p_hat": p_hat, "z_hat": z_hat,
-                "e": p - self.params[-5 - 2 * n:-5], "scale": float(i[6 + 6 * n]),
-                "proj_active": int(i[7 + 6 * n])}
+    def _info(self, info: np.ndarray) -> dict:
+        """Views into this step's own info array (no copies)."""
+        n = self.n
+        p = info[6:6 + 2 * n]
+        return {"u": info[:6], "p": p, "z": info[6 + 2 * n:6 + 3 * n],
+                "p_hat": info[6 + 3 * n:6 + 5 * n], "z_hat": info[6 + 5 * n:6 + 6 * n],
+                "e": p - self._p_d, "scale": float(info[6 + 6 * n]),
+                "proj_active": int(info[7 + 6 * n])}
 
     def step(self, state: ClosedLoopState, dt: float, method: str = "rk4"):
         x_next = np.empty(self.n_state)
-        self._step(_ptr(state.x), self._pp, float(dt), 1 if method == "euler" else 0,
-                   _ptr(x_next), self._pi, self._pw, self._piw)
-        return ClosedLoopState(x_next, self.p), self._info()
+        info = np.empty(self.n_info)
+        x = state.x if state.x.flags.c_contiguous else np.ascontiguousarray(state.x)
+        self._step(x.ctypes.data, self._pp, float(dt), 1 if method == "euler" else 0,
+                   x_next.ctypes.data, info.ctypes.data, self._pw, self._piw)
+        return ClosedLoopState(x_next, self.p), self._info(info)
 
     def evaluate(self, state: ClosedLoopState) -> dict:
         dx = np.empty(self.n_state)
-        self._rhs(_ptr(state.x), self._pp, _ptr(dx), self._pi, self._pw, self._piw)
-        return self._info()
+        info = np.empty(self.n_info)
+        x = np.ascontiguousarray(state.x, dtype=float)
+        self._rhs(x.ctypes.data, self._pp, dx.ctypes.data, info.ctypes.data, self._pw, self._piw)
+        return self._info(info)

@@ -46,8 +46,7 @@ class PythonClosedLoop:
         self.p = be.p
 
     def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
-        G = np.asarray(Gamma0, float)
-        return ClosedLoopState.pack(q0, theta_hat0, G, np.linalg.inv(G))
+        return ClosedLoopState.initial(q0, theta_hat0, Gamma0)
 
     def _rhs(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
         be, p = self.be, self.p
