@@ -1,9 +1,11 @@
 """``vsgen bench``: every performance figure of the project, measured in one run.
 
 Each figure is the median over repeats with its spread (min, p25, p75, number of samples);
-ratios between routes are taken from medians of the SAME run, so that the noise of a shared
-machine cancels as far as it can. With ``--json`` the figures go to stdout as one JSON object
-(the table to stderr); without it the table goes to stdout.
+ratios between routes are taken from medians of the SAME run, and the routes are measured
+interleaved (one sample of every route per round) so that a busy phase of a shared machine hits
+them alike. With ``--json`` the figures go to stdout as one JSON object (the table to stderr);
+without it the table goes to stdout. ``--out FILE`` also writes the JSON. Targets of the issues
+are checked and reported (``targets``), never asserted.
 
 Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
 
@@ -16,8 +18,8 @@ Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
   compiled here, linked against the very library the C backend loads; median of batches of
   10000 calls); ``c_core_us``: the CasADi-generated ``<prefix>_core`` in the same program;
   ``c_rhs_us``, ``c_sim_step_us`` likewise (the full vector field, one RK4 step);
-  ``c_step_minus_core_us`` = c_step_us − c_core_us estimates the Γ algebra. ``c_step_O2_us`` / ``c_core_O2_us``: the same against the -O2 library of
-  the compile section. ``c_step_ctypes_us``: controller_step through ctypes from Python;
+  ``c_step_minus_core_us`` = c_step_us − c_core_us estimates the Γ algebra;
+  ``c_step_O2_us`` / ``c_core_O2_us``: the same against the -O2 library of the compile section. ``c_step_ctypes_us``: controller_step through ctypes from Python;
   ``ctypes_overhead_us``: ``<prefix>_work_size()`` through ctypes (a trivial call).
 * ``casadi_step_us`` / ``numpy_step_us`` (and ``c_api_step_us``): the same step from Python on
   a backend's public API: control + predict + saturation + regressors + numpy
@@ -26,7 +28,9 @@ Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
   (``vsgen.runtime.simulate``; backend loaded beforehand). Slow routes run a shorter horizon and
   are extrapolated linearly in the number of steps (setup + run × T/horizon): ``sim_extrapolated``
   says which and by how much. Ratios ``sim_casadi_over_c``, ``sim_numpy_over_c``.
-* ``sweep_runs_per_min``: ``vsgen sweep S1`` throughput, when ``vsgen.runtime.sweep`` exists.
+* ``sweep_runs_per_min``: throughput of ``vsgen sweep S1 --runs 8`` (its summary.json, local
+  cluster start included), when ``vsgen.runtime.sweep`` exists; ``sweep_run_s`` one run inside a
+  worker; ``extra.sweep_projected_200_runs_s`` projects the issue's 200-run campaign from them.
 """
 from __future__ import annotations
 
@@ -54,7 +58,6 @@ SECTIONS = ("derive", "compile", "step", "sim", "sweep")
 CONFIG = "camera_in_hand"
 SCENARIO = "S1"
 O2_FLAGS = ["-std=c99", "-O2", "-fPIC", "-shared"]
-SIM_T = 10.0
 
 # the issues' targets: key -> (operator, limit)
 TARGETS = {
@@ -448,7 +451,7 @@ class Bench:
                 "p": np.asarray(p, float), "p_d": np.asarray(s.p_d, float),
                 "th": state.theta_hat.copy(), "G": state.Gamma.copy(), "k": float(ctl.k),
                 "alpha": alpha, "u_max": float(ctl.u_max), "x_state": state.x.copy(),
-                "params": loop.params.copy(), "rule": rule, "scenario": s, "loop_alpha": alpha}
+                "params": loop.params.copy(), "rule": rule, "scenario": s}
 
     def step(self) -> None:
         from .backends import load_backend

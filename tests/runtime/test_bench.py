@@ -88,3 +88,14 @@ def test_bad_arguments() -> None:
 def test_spread() -> None:
     st = bench.spread([5.0, 1.0, 3.0, 2.0, 4.0])
     assert st == {"median": 3.0, "min": 1.0, "p25": 2.0, "p75": 4.0, "n": 5}
+
+
+def test_sim_falls_back_to_the_closed_loop(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Without vsgen.runtime.simulate the bench drives the backends' closed loop itself."""
+    monkeypatch.setitem(sys.modules, "vsgen.runtime.simulate", None)   # import -> ImportError
+    b = bench.Bench(quick=True, repeat=1, only=["sim"], tmp=tmp_path)
+    b.sim()
+    assert "directly" in b.extra["sim_driver"] and "1e-6" in b.extra["sim_driver"]
+    for key in ("sim_c_s", "sim_casadi_s", "sim_numpy_s"):
+        assert _positive_finite(b.median(key)), key
+    assert b.extra["sim_extrapolated"]["casadi"]["factor"] > 1
