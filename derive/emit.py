@@ -131,6 +131,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         WB_COLPTR=_csv(sp["Wbar"].colind()), WB_ROW=_csv(sp["Wbar"].row()), WB_NNZ=sp["Wbar"].nnz(),
         ZD_NNZ=sp["Zd"].nnz(),
         WB_ROWPTR=_csv(wb_ptr), WB_RCOL=_csv(wb_col), WB_RNZ=_csv(wb_nz),
+        WB_MAXROW=max(b - a for a, b in zip(wb_ptr, wb_ptr[1:])),
         ZD_ROWPTR=_csv(zd_ptr), ZD_RCOL=_csv(zd_col), ZD_RNZ=_csv(zd_nz),
         CASADI_W=max(f.sz_w() for f in used), CASADI_IW=max(f.sz_iw() for f in used),
         CORE_SZ_ARG=core.sz_arg(), CORE_SZ_RES=core.sz_res(),

@@ -21,6 +21,7 @@ static const int WB_row[208] = {0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 
 /* the same patterns by rows: for row r, entries [rowptr[r], rowptr[r+1]) give the column and
  * the index of the nonzero in the column-compressed array */
 static const int WB_rowptr[NR + 1] = {0, 26, 52, 78, 104, 130, 156, 182, 208};
+#define WB_MAXROW 26                    /* most nonzeros in a row of Wbar */
 static const int WB_rcol[208] = {0, 1, 2, 3, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 30, 31, 32, 33, 34, 35, 36, 37, 38, 4, 5, 6, 7, 8, 9, 10, 11, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 0, 1, 2, 3, 8, 9, 10, 11, 39, 40, 41, 42, 43, 44, 45, 46, 47, 57, 58, 59, 60, 61, 62, 63, 64, 65, 4, 5, 6, 7, 8, 9, 10, 11, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 0, 1, 2, 3, 8, 9, 10, 11, 66, 67, 68, 69, 70, 71, 72, 73, 74, 84, 85, 86, 87, 88, 89, 90, 91, 92, 4, 5, 6, 7, 8, 9, 10, 11, 75, 76, 77, 78, 79, 80, 81, 82, 83, 84, 85, 86, 87, 88, 89, 90, 91, 92, 0, 1, 2, 3, 8, 9, 10, 11, 93, 94, 95, 96, 97, 98, 99, 100, 101, 111, 112, 113, 114, 115, 116, 117, 118, 119, 4, 5, 6, 7, 8, 9, 10, 11, 102, 103, 104, 105, 106, 107, 108, 109, 110, 111, 112, 113, 114, 115, 116, 117, 118, 119};
 static const int WB_rnz[208] = {0, 4, 8, 12, 32, 40, 48, 56, 64, 65, 66, 67, 68, 69, 70, 71, 72, 82, 84, 86, 88, 90, 92, 94, 96, 98, 16, 20, 24, 28, 33, 41, 49, 57, 73, 74, 75, 76, 77, 78, 79, 80, 81, 83, 85, 87, 89, 91, 93, 95, 97, 99, 1, 5, 9, 13, 34, 42, 50, 58, 100, 101, 102, 103, 104, 105, 106, 107, 108, 118, 120, 122, 124, 126, 128, 130, 132, 134, 17, 21, 25, 29, 35, 43, 51, 59, 109, 110, 111, 112, 113, 114, 115, 116, 117, 119, 121, 123, 125, 127, 129, 131, 133, 135, 2, 6, 10, 14, 36, 44, 52, 60, 136, 137, 138, 139, 140, 141, 142, 143, 144, 154, 156, 158, 160, 162, 164, 166, 168, 170, 18, 22, 26, 30, 37, 45, 53, 61, 145, 146, 147, 148, 149, 150, 151, 152, 153, 155, 157, 159, 161, 163, 165, 167, 169, 171, 3, 7, 11, 15, 38, 46, 54, 62, 172, 173, 174, 175, 176, 177, 178, 179, 180, 190, 192, 194, 196, 198, 200, 202, 204, 206, 19, 23, 27, 31, 39, 47, 55, 63, 181, 182, 183, 184, 185, 186, 187, 188, 189, 191, 193, 195, 197, 199, 201, 203, 205, 207};
 static const int ZD_rowptr[NPTS + 1] = {0, 13, 26, 39, 52};
@@ -139,13 +140,17 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
     }
   }
   if (Gamma_inv_acc) {                           /* += weight 2 Wbar^T Wbar: sparse outer products */
-    for (r = 0; r < NR; ++r)
-      for (kk = WB_rowptr[r]; kk < WB_rowptr[r + 1]; ++kk) {
-        const double wa = 2.0 * weight * Wbar_nz[WB_rnz[kk]];
-        double* out = Gamma_inv_acc + (long)WB_rcol[kk] * P;
-        for (ll = WB_rowptr[r]; ll < WB_rowptr[r + 1]; ++ll)
-          out[WB_rcol[ll]] += wa * Wbar_nz[WB_rnz[ll]];
+    double vals[WB_MAXROW];                      /* row r's nonzeros, gathered once */
+    for (r = 0; r < NR; ++r) {
+      const int k0 = WB_rowptr[r], nk = WB_rowptr[r + 1] - WB_rowptr[r];
+      const int* cols = WB_rcol + k0;
+      for (kk = 0; kk < nk; ++kk) vals[kk] = Wbar_nz[WB_rnz[k0 + kk]];
+      for (kk = 0; kk < nk; ++kk) {
+        const double wa = 2.0 * weight * vals[kk];
+        double* out = Gamma_inv_acc + (long)cols[kk] * P;
+        for (ll = 0; ll < nk; ++ll) out[cols[ll]] += wa * vals[ll];
       }
+    }
   }
 }
 
