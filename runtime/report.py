@@ -298,6 +298,13 @@ def _save(fig: Any, path: Path) -> None:
         plt.close(fig)
 
 
+def _loadavg() -> str:
+    try:
+        return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "n/a"
+
+
 def _log(msg: str) -> None:
     print(f"vsgen report: {msg}", file=sys.stderr, flush=True)
 
@@ -306,6 +313,7 @@ def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
           scheduler: str | None = None, progress: bool = False) -> tuple[str, list[str]]:
     """Measure everything and return (markdown, failed section titles); figures go into rf."""
     t0 = time.perf_counter()
+    load0 = _loadavg()
     rep = Report(rf, cfg, workers, scheduler, progress)
     texts: dict[str, str] = {}
     holder: dict[str, str] = {}
@@ -328,11 +336,13 @@ def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
         f"{_dt.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')} in {wall:.0f} s, mode "
         f"{mode}. Every number and figure below was measured by this run. Machine: "
         f"{platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"numpy {np.__version__}.", ""]
+        f"numpy {np.__version__}; load average {load0} at the start, {_loadavg()} at the end "
+        "(timings are wall clock on a possibly shared machine).", ""]
     if rep.failed:
         head += [f"**Failed sections:** {', '.join(rep.failed)}.", ""]
     tail = ["## Time spent", "", table(("section", "wall [s]"),
-                                       [(t, f"{s:.1f}") for t, s in rep.timings]
+                                       [(t, f"{s:.1f}" if t != SECTIONS[1] else
+                                         "(with section 1)") for t, s in rep.timings]
                                        + [("total", f"{wall:.1f}")]), ""]
     return "\n".join(head + [texts[t] for t in SECTIONS] + tail), rep.failed
 

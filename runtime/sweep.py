@@ -25,6 +25,7 @@ import logging
 import os
 import sys
 import time
+from concurrent.futures import CancelledError
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -107,10 +108,12 @@ def _locked(out: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             raise SweepError("--out", f"{out} is in use by another vsgen sweep") from None
-        yield
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(out / LOCK_FILE)
     finally:
-        with contextlib.suppress(OSError):
-            os.unlink(out / LOCK_FILE)
         fh.close()
 
 
@@ -181,12 +184,19 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
     new = 0
     extra: dict[str, Any] = {"scheduler": scheduler or "local", "workers": workers}
     if todo:
-        from .backends import load_backend  # noqa: PLC0415 (compile once, errors before runs)
-        load_backend(campaign.configuration, backend=campaign.backend)
+        from .backends import BackendError, load_backend  # noqa: PLC0415
+        try:  # compiled once here, and a missing compiler is an error before any run
+            load_backend(campaign.configuration, backend=campaign.backend)
+        except BackendError as e:
+            raise SweepError("--backend", str(e)) from None
     with contextlib.ExitStack() as stack:
+        locked = out.is_dir()
+        if locked:  # an existing folder: refuse a concurrent sweep before starting anything
+            stack.enter_context(_locked(out))
         client = stack.enter_context(dask_client(scheduler, workers, timeout)) if todo else None
         out.mkdir(parents=True, exist_ok=True)
-        stack.enter_context(_locked(out))
+        if not locked:
+            stack.enter_context(_locked(out))
         _write_json(out / SPEC_FILE, campaign.spec())
         journal = Journal(out / JOURNAL_FILE)
         stack.callback(journal.close)
@@ -209,7 +219,11 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
                 i = index[fut.key]
                 try:
                     rec = fut.result()
-                except Exception as e:  # noqa: BLE001 (a lost worker: the run is an error)
+                except (CancelledError, OSError) as e:  # the cluster, not the run, failed
+                    raise SweepError("--scheduler", f"lost the Dask cluster ({type(e).__name__}: "
+                                     f"{e}); finished runs are kept in {out}: run the same "
+                                     "command again to continue") from None
+                except Exception as e:  # noqa: BLE001 (the run killed its worker: an error row)
                     row = campaign.rows[i]
                     rec = {"index": i, "seed": row["seed"], "values": row["values"],
                            "status": "error", "error": f"{type(e).__name__}: {e}"[:2000]}

@@ -99,11 +99,16 @@ def _success_rate(records: Sequence[Mapping[str, Any]], title: str, path: Path) 
 def _convergence(records: Sequence[Mapping[str, Any]], title: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
     n_never = {}
+    series = {k: np.array([float(r[k]) for r in records if r.get(k) is not None], dtype=float)
+              for k in ("t_1px", "t_05px")}
+    both = np.concatenate(list(series.values()))
+    edges = np.linspace(0.0, float(both.max()) * 1.001 + 1e-9, min(30, max(5, both.size // 4)) + 1) \
+        if both.size else None
     for key, label, c in (("t_1px", "time to 1 px", "C0"), ("t_05px", "time to 0.5 px", "C1")):
-        t = np.array([float(r[key]) for r in records if r.get(key) is not None], dtype=float)
+        t = series[key]
         n_never[key] = len(records) - t.size
         if t.size:
-            ax.hist(t, bins=min(30, max(5, t.size // 3)), alpha=0.55, color=c,
+            ax.hist(t, bins=edges, alpha=0.55, color=c,
                     label=f"{label} (n = {t.size}, median {np.median(t):.2f} s)")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("runs")

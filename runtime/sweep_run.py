@@ -33,6 +33,29 @@ RESULT_COLUMNS = ("status", "t_1px", "t_05px", "rms_final", "pred_rms_final", "m
 _local = threading.local()
 
 
+_malloc_tuned = False
+
+
+def _tune_malloc() -> None:
+    """Keep glibc from mmap-ing every state-sized array (once per process).
+
+    Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which switches off glibc's
+    dynamic mmap threshold: every array above 128 KiB (the closed-loop state [q, Θ̂, Γ, Γ⁻¹] is
+    231 KiB and is copied each RK4 stage) is then mmap-ed and page-faulted afresh, and a run
+    takes ~1.6x longer (measured: 1.8 s -> 3.0 s for S1 at 10 s). Raising the mmap and trim
+    thresholds explicitly serves them from the heap again, on any worker (local or remote).
+    """
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    with contextlib.suppress(Exception):
+        import ctypes  # noqa: PLC0415
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 32 * 1024 * 1024)     # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 256 * 1024 * 1024)    # M_TRIM_THRESHOLD
+
+
 def _backend(configuration: str, name: str) -> Any:
     """A backend per thread and (configuration, name): loaded once per worker thread."""
     cache = getattr(_local, "backends", None)
@@ -73,6 +96,7 @@ def run_one(row: Mapping[str, Any]) -> dict[str, Any]:
     """
     out: dict[str, Any] = {"index": int(row["index"]), "seed": int(row["seed"]),
                            "values": dict(row["values"])}
+    _tune_malloc()
     t0 = time.perf_counter()
     try:
         s = sc.with_overrides(row["scenario"], row["values"])

@@ -122,6 +122,7 @@ class CClosedLoop:
         if self.params.size != kern["n_params"]:
             raise BackendError(f"closed loop: {self.params.size} parameters, the kernel expects {kern['n_params']}")
         self.n_state, self.n_info = kern["n_state"], kern["n_info"]
+        self.info = np.zeros(self.n_info)
         self._step = getattr(lib, f"{pre}_sim_step")
         # raw addresses (c_void_p) keep the per-step call cheap; the arrays are kept alive here
         VP = ct.c_void_p
@@ -150,6 +151,7 @@ class CClosedLoop:
         x = state.x if state.x.flags.c_contiguous else np.ascontiguousarray(state.x)
         self._step(x.ctypes.data, self._pp, float(dt), 1 if method == "euler" else 0,
                    x_next.ctypes.data, info.ctypes.data, self._pw, self._piw)
+        self.info = info                          # the kernel's raw info of the last call
         return ClosedLoopState(x_next, self.p), self._info(info)
 
     def evaluate(self, state: ClosedLoopState) -> dict:
@@ -157,4 +159,5 @@ class CClosedLoop:
         info = np.empty(self.n_info)
         x = np.ascontiguousarray(state.x, dtype=float)
         self._rhs(x.ctypes.data, self._pp, dx.ctypes.data, info.ctypes.data, self._pw, self._piw)
+        self.info = info
         return self._info(info)
