@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 
-import casadi as ca
 import numpy as np
 import symengine as se
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import importlib.util
 
-import numpy as np
 
 from .. import kinematics
 from .base import Backend
