@@ -2,6 +2,7 @@
 the symbolic engine: only ``derive`` and ``verify`` load ``vsgen.derive``."""
 from __future__ import annotations
 
+import os
 import sys
 
 COMMANDS = {
@@ -23,6 +24,10 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # small dense algebra (120x120) is 100x slower with threaded BLAS on a busy 2-core machine;
+    # a user's explicit setting wins
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())

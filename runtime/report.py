@@ -238,6 +238,8 @@ class Report:
         c = build_campaign("S1", self.cfg.mc_runs, seed=1, T=self.cfg.mc_T)
         res = run_campaign(c, self.rf.path("montecarlo"), scheduler=self.scheduler,
                            workers=self.workers, progress=self.progress)
+        with contextlib.suppress(OSError):
+            (res.folder / ".lock").unlink()  # nobody else writes inside the report's folder
         st = res.stats
         lo, hi = st["success_rate_95ci"]
         rows = [("runs", st["runs"]), ("success (converged or ok)",

@@ -108,11 +108,7 @@ def _locked(out: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             raise SweepError("--out", f"{out} is in use by another vsgen sweep") from None
-        try:
-            yield
-        finally:
-            with contextlib.suppress(OSError):
-                os.unlink(out / LOCK_FILE)
+        yield  # the file stays: unlinking it would let two sweeps lock different inodes
     finally:
         fh.close()
 

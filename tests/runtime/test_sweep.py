@@ -68,6 +68,10 @@ def test_local_campaign_writes_table_spec_and_figures(local_run):
     summ = json.loads((local_run / "summary.json").read_text())
     assert summ["runs"] == 6 and summ["complete"] is True
     assert len(journal_lines(local_run)) == 6
+    assert (local_run / "results.parquet").exists() == sweep_run.have_parquet()
+    if sweep_run.have_parquet():
+        import pyarrow.parquet as pq
+        assert pq.read_table(local_run / "results.parquet").num_rows == 6
 
 
 def test_a_run_is_reproducible_from_its_row(local_run):
@@ -137,7 +141,7 @@ def test_killed_campaign_continues_where_it_stopped(cluster, tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     before = journal_lines(out)
-    assert 2 <= len(before) <= 8
+    assert 2 <= len(before) < 8  # killed mid-way
     rc = sweep_main(["S1", "--T", "1.0", "--seed", "3", "--runs", "8", "--no-progress",
                      "--scheduler", cluster.scheduler_address, "--out", str(out)])
     assert rc == 0
