@@ -98,8 +98,8 @@ def kernel_work_size(s: dict) -> int:
     p, nr, n = s["P"], s["NR"], s["N"]
     vec = 9 + 3 + 36 + nr + n + 6 + nr + nr
     pp = -(-p // 8) * 8                  # p padded to whole 8-tiles (TB in kernel.c.in)
-    return (p + nr * pp + p + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"]
-            + 5 * (6 + p + p * p))
+    return (p + nr * pp + p + n + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"]
+            + 5 * (6 + p + p * p + 1))
 
 
 def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) -> dict:
@@ -125,13 +125,12 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         PREAMBLE=PREAMBLE, CONFIG=cfg, PREFIX=prefix, GUARD=f"{prefix.upper()}_KERNEL_H",
         HEADER=f"{prefix}_kernel.h", FUNCTIONS_HEADER=f"{prefix}_functions.h",
         ROBOT_HEADER=f"{prefix}_functions.h",
-        P=p, N=n, NR=2 * n, N_STATE=6 + p + 2 * p * p, N_PARAMS=18 + 3 * n + 24 + 2 * n + 5,
+        P=p, N=n, NR=2 * n, N_STATE=6 + p + p * p + 1, N_PARAMS=18 + 3 * n + 24 + 2 * n + 5 + p,
         N_INFO=6 + 2 * n + n + 2 * n + n + 2,
         W3_COLPTR=_csv(sp["W3"].colind()), W3_ROW=_csv(sp["W3"].row()), W3_NNZ=sp["W3"].nnz(),
         WB_COLPTR=_csv(sp["Wbar"].colind()), WB_ROW=_csv(sp["Wbar"].row()), WB_NNZ=sp["Wbar"].nnz(),
         ZD_NNZ=sp["Zd"].nnz(),
         WB_ROWPTR=_csv(wb_ptr), WB_RCOL=_csv(wb_col), WB_RNZ=_csv(wb_nz),
-        WB_MAXROW=max(b - a for a, b in zip(wb_ptr, wb_ptr[1:])),
         ZD_ROWPTR=_csv(zd_ptr), ZD_RCOL=_csv(zd_col), ZD_RNZ=_csv(zd_nz),
         CASADI_W=max(f.sz_w() for f in used), CASADI_IW=max(f.sz_iw() for f in used),
         CORE_SZ_ARG=core.sz_arg(), CORE_SZ_RES=core.sz_res(),
@@ -163,9 +162,10 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         "functions": {name: dict(sig(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
         "kernel": {"work_size": kernel_work_size(subs), "iwork_size": subs["CASADI_IW"] + 1,
                    "n_state": subs["N_STATE"], "n_params": subs["N_PARAMS"], "n_info": subs["N_INFO"],
-                   "state_layout": "q(6), theta_hat(p), Gamma(p*p), Gamma_inv(p*p), column-major",
+                   "state_layout": "q(6), theta_hat(p), Gamma(p*p, column-major), "
+                                   "s = Theta~' Gamma^-1 Theta~ (1)",
                    "params_layout": "A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), "
-                                    "p_d(2N), k, alpha, epsilon, u_max, adapt",
+                                    "p_d(2N), k, alpha, epsilon, u_max, adapt, Theta(p)",
                    "info_layout": "u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections"},
         "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
                    "group": e.group} for j, e in enumerate(par.entries)],

@@ -41,7 +41,6 @@ round(T/dt) steps and stops early when a monitor says so (everything up to it is
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import os
 import time
@@ -148,19 +147,16 @@ def _lam_max_sym(A: NDArray[np.float64], zrows: NDArray[np.float64]) -> float:
     return float(np.max(np.linalg.eigvalsh(B @ B.T)))
 
 
-def _with_theta(state: Any, theta: NDArray[np.float64]) -> Any:
-    """A copy of ``state`` with Θ̂ replaced (states expose Θ̂ as a view or as a field)."""
-    s = state.copy()
-    view = s.theta_hat
-    if isinstance(view, np.ndarray) and view.flags.writeable:
-        view[...] = theta
-        if np.array_equal(s.theta_hat, theta):
-            return s
-    try:
-        s.theta_hat = np.array(theta, dtype=float)
-    except AttributeError:
-        s = dataclasses.replace(s, theta_hat=np.array(theta, dtype=float))
-    return s
+def _with_theta(state: Any, theta_hat: NDArray[np.float64],
+                theta: NDArray[np.float64] | None = None) -> Any:
+    """A copy of ``state`` with Θ̂ replaced; s = Θ̃ᵀΓ⁻¹Θ̃ recomputed for the new Θ̂ (the only
+    place outside the integrator that needs a solve with Γ)."""
+    new = state.copy()
+    new.x[6:6 + new.p] = theta_hat
+    if theta is not None:
+        tt = np.asarray(theta, float) - new.theta_hat
+        new.x[-1] = float(tt @ np.linalg.solve(new.Gamma, tt))
+    return new
 
 
 def _fin(x: float | None) -> float | None:
@@ -374,10 +370,10 @@ class Simulation:
         s, be, mon = self.scenario, self.be, self.monitor
         ctl = s.controller
         loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, self.alpha,
-                              ctl.epsilon, ctl.u_max, adapt=(self.law == "adaptive"))
+                              ctl.epsilon, ctl.u_max, adapt=(self.law == "adaptive"),
+                              theta=self.theta)
         state = loop.initial_state(np.array(s.q0, dtype=float), self.theta_hat0.copy(),
                                    np.diag(self.gamma0_diag))
-        theta = self.theta
         dt, method, n, N = self.dt, self.method, self.n_steps, s.n_points
         period = mon.period_steps
         guard = ctl.sign_guard
@@ -396,7 +392,7 @@ class Simulation:
                 else:
                     new_state, info = state, loop.evaluate(state)
                 if guard and info["z_hat"].max() < 0.0:
-                    state = _with_theta(state, -state.theta_hat)
+                    state = _with_theta(state, -state.theta_hat, self.theta)
                     mon.sign_flip(t, "all predicted depths negative: Θ̂ → −Θ̂ (sign-branch guard)")
                     if i < n:
                         new_state, info = loop.step(state, dt, method=method)
@@ -404,10 +400,9 @@ class Simulation:
                         new_state, info = state, loop.evaluate(state)
                 q, th = state.q, state.theta_hat
                 z, e, u, p = info["z"], info["e"], info["u"], info["p"]
-                tt = theta - th
                 e2 = e * e
                 V = 0.5 * float(z @ (e2[0::2] + e2[1::2])) \
-                    + 0.5 * float(tt @ (state.Gamma_inv @ tt))
+                    + 0.5 * state.s
                 L_t[i] = t
                 L_q[i] = q
                 L_u[i] = u

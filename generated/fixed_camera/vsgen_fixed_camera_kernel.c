@@ -10,8 +10,7 @@
 #define P 120
 #define NR 8
 #define NPTS 4
-#define NX 28926
-#define NX1 (6 + P + P * P)
+#define NX 14527                           /* q, theta_hat, Gamma, s */
 #define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
 
 static const int W3_colptr[P + 1] = {0, 4, 8, 12, 12, 16, 20, 24, 24, 32, 40, 48, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 66, 68, 70, 72, 74, 76, 78, 80, 82, 84, 85, 86, 87, 88, 89, 90, 91, 92, 93, 94, 95, 96, 97, 98, 99, 100, 101, 102, 104, 106, 108, 110, 112, 114, 116, 118, 120, 121, 122, 123, 124, 125, 126, 127, 128, 129, 130, 131, 132, 133, 134, 135, 136, 137, 138, 140, 142, 144, 146, 148, 150, 152, 154, 156, 157, 158, 159, 160, 161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 176, 178, 180, 182, 184, 186, 188, 190, 192};
@@ -21,7 +20,6 @@ static const int WB_row[208] = {0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 
 /* the same patterns by rows: for row r, entries [rowptr[r], rowptr[r+1]) give the column and
  * the index of the nonzero in the column-compressed array */
 static const int WB_rowptr[NR + 1] = {0, 26, 52, 78, 104, 130, 156, 182, 208};
-#define WB_MAXROW 26                    /* most nonzeros in a row of Wbar */
 static const int WB_rcol[208] = {0, 1, 2, 3, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 30, 31, 32, 33, 34, 35, 36, 37, 38, 4, 5, 6, 7, 8, 9, 10, 11, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 0, 1, 2, 3, 8, 9, 10, 11, 39, 40, 41, 42, 43, 44, 45, 46, 47, 57, 58, 59, 60, 61, 62, 63, 64, 65, 4, 5, 6, 7, 8, 9, 10, 11, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 0, 1, 2, 3, 8, 9, 10, 11, 66, 67, 68, 69, 70, 71, 72, 73, 74, 84, 85, 86, 87, 88, 89, 90, 91, 92, 4, 5, 6, 7, 8, 9, 10, 11, 75, 76, 77, 78, 79, 80, 81, 82, 83, 84, 85, 86, 87, 88, 89, 90, 91, 92, 0, 1, 2, 3, 8, 9, 10, 11, 93, 94, 95, 96, 97, 98, 99, 100, 101, 111, 112, 113, 114, 115, 116, 117, 118, 119, 4, 5, 6, 7, 8, 9, 10, 11, 102, 103, 104, 105, 106, 107, 108, 109, 110, 111, 112, 113, 114, 115, 116, 117, 118, 119};
 static const int WB_rnz[208] = {0, 4, 8, 12, 32, 40, 48, 56, 64, 65, 66, 67, 68, 69, 70, 71, 72, 82, 84, 86, 88, 90, 92, 94, 96, 98, 16, 20, 24, 28, 33, 41, 49, 57, 73, 74, 75, 76, 77, 78, 79, 80, 81, 83, 85, 87, 89, 91, 93, 95, 97, 99, 1, 5, 9, 13, 34, 42, 50, 58, 100, 101, 102, 103, 104, 105, 106, 107, 108, 118, 120, 122, 124, 126, 128, 130, 132, 134, 17, 21, 25, 29, 35, 43, 51, 59, 109, 110, 111, 112, 113, 114, 115, 116, 117, 119, 121, 123, 125, 127, 129, 131, 133, 135, 2, 6, 10, 14, 36, 44, 52, 60, 136, 137, 138, 139, 140, 141, 142, 143, 144, 154, 156, 158, 160, 162, 164, 166, 168, 170, 18, 22, 26, 30, 37, 45, 53, 61, 145, 146, 147, 148, 149, 150, 151, 152, 153, 155, 157, 159, 161, 163, 165, 167, 169, 171, 3, 7, 11, 15, 38, 46, 54, 62, 172, 173, 174, 175, 176, 177, 178, 179, 180, 190, 192, 194, 196, 198, 200, 202, 204, 206, 19, 23, 27, 31, 39, 47, 55, 63, 181, 182, 183, 184, 185, 186, 187, 188, 189, 191, 193, 195, 197, 199, 201, 203, 205, 207};
 static const int ZD_rowptr[NPTS + 1] = {0, 13, 26, 39, 52};
@@ -32,12 +30,13 @@ static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 
 #define W_G 0                                   /* g, p */
 #define W_Y (W_G + P)                           /* Y = Wbar Gamma, NR x PP row-major */
 #define W_GA (W_Y + NR * PP)                    /* Gamma a, p */
-#define W_KERNEL (W_GA + P)
+#define W_SC (W_GA + P)                         /* projection scales, N */
+#define W_KERNEL (W_SC + NPTS)
 #define W_NZ W_KERNEL                           /* W3, Wbar, Zd nonzeros */
 #define W_VEC (W_NZ + 192 + 208 + 52)   /* R_r, x_r, J_r, p, z, u, e, p_tilde */
 #define W_CASADI (W_VEC + 9 + 3 + 36 + NR + NPTS + 6 + NR + NR)
 #define W_STAGES (W_CASADI + 238)
-#define W_TOTAL (W_STAGES + 5 * NX1)
+#define W_TOTAL (W_STAGES + 5 * NX)
 
 int vsgen_fixed_camera_work_size(void) { return W_TOTAL; }
 
@@ -93,12 +92,11 @@ int vsgen_fixed_camera_iwork_size(void) { return 0 + 1; }
 
 void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
                             const double* e, const double* p_tilde, double alpha,
-                            double* theta_dot, double* Gamma_dot, double* Gamma_inv_acc,
-                            double weight, double* work) {
+                            double* theta_dot, double* Gamma_dot, double* work) {
   double* g = work + W_G;
   double* Y = work + W_Y;
   double* td = theta_dot;
-  int i, j, r, kk, ll;
+  int i, j, r, kk;
   for (j = 0; j < P; ++j) {
     double acc = 0.0;
     for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk) acc += Wbar_nz[kk] * p_tilde[WB_row[kk]];
@@ -125,8 +123,8 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
     }
     for (i = P; i < PP; ++i) y[i] = 0.0;
   }
-  /* Gamma_dot = -2 Y^T Y, column by column, four rows at a time with the sums over the NR rows
-   * of Y in registers (compilers vectorize the four). Every entry adds the same products in the
+  /* Gamma_dot = -2 Y^T Y, column by column, eight rows at a time with the sums over the NR rows
+   * of Y in registers (compilers vectorize the eight). Every entry adds the same products in the
    * same order as its transpose, so Gamma_dot is exactly symmetric. Y rows are padded to PP. */
   for (j = 0; j < P; ++j) {
     double a[NR];
@@ -139,27 +137,16 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
       out[i] = acc;
     }
   }
-  if (Gamma_inv_acc) {                           /* += weight 2 Wbar^T Wbar: sparse outer products */
-    double vals[WB_MAXROW];                      /* row r's nonzeros, gathered once */
-    for (r = 0; r < NR; ++r) {
-      const int k0 = WB_rowptr[r], nk = WB_rowptr[r + 1] - WB_rowptr[r];
-      const int* cols = WB_rcol + k0;
-      for (kk = 0; kk < nk; ++kk) vals[kk] = Wbar_nz[WB_rnz[k0 + kk]];
-      for (kk = 0; kk < nk; ++kk) {
-        const double wa = 2.0 * weight * vals[kk];
-        double* out = Gamma_inv_acc + (long)cols[kk] * P;
-        for (ll = 0; ll < nk; ++ll) out[cols[ll]] += wa * vals[ll];
-      }
-    }
-  }
 }
 
 int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const double* z_hat, double eps,
                       double* theta_dot, double* work) {
   double* Ga = work + W_GA;
+  double* scales = work + W_SC;                  /* theta_dot -= scales[i] Gamma a_i */
   int i, j, kk, count = 0;
   for (i = 0; i < NPTS; ++i) {
     double slope = 0.0, denom = 0.0, scale;
+    scales[i] = 0.0;
     if (z_hat[i] > eps) continue;
     for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
       slope += Zd_nz[ZD_rnz[kk]] * theta_dot[ZD_rcol[kk]];
@@ -171,6 +158,7 @@ int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const d
       denom += Zd_nz[ZD_rnz[kk]] * Ga[ZD_rcol[kk]];
     if (denom <= 0.0) continue;
     scale = slope / denom;
+    scales[i] = scale;
     for (j = 0; j < P; ++j) theta_dot[j] -= scale * Ga[j];
     ++count;
   }
@@ -210,14 +198,15 @@ int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, con
   int r;
   run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, work, iwork);
   for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; }
-  vsgen_fixed_camera_update_terms(Gamma, nz, nz + 192, e, pt, alpha, theta_dot, Gamma_dot, 0, 0.0, work);
+  vsgen_fixed_camera_update_terms(Gamma, nz, nz + 192, e, pt, alpha, theta_dot, Gamma_dot, work);
   return 0;
 }
 
-/* x_dot gets the first NX1 = 6 + p + p*p entries; weight * dGamma_inv/dt is added into
- * Gamma_inv_acc (it does not feed back, so RK4 needs only its weighted stage sum). */
+/* The closed-loop vector field. The last state s = Θ̃ᵀ Γ⁻¹ Θ̃ (for V) has
+ * ds/dt = 2|W̄Θ̃|² − 2Θ̃ᵀΓ⁻¹ dΘ̂/dt with Γ⁻¹ dΘ̂/dt = g − Σ scales_i a_i (eqs. 44, 48):
+ * no p×p inverse is ever needed. The true Θ follows the other parameters. */
 static int rhs_core(const double* x, const double* params, double* x_dot, double* info,
-                    double* Gamma_inv_acc, double weight, double* work, long long* iwork) {
+                    double* work, long long* iwork) {
   const double* q = x;
   const double* theta_hat = x + 6;
   const double* Gamma = x + 6 + P;
@@ -226,6 +215,7 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
   const double* p_d = dh + 24;
   const double k = p_d[NR], alpha = p_d[NR + 1], eps = p_d[NR + 2], u_max = p_d[NR + 3];
   const int adapt = p_d[NR + 4] != 0.0;
+  const double* theta = p_d + NR + 5;
   double* nz = work + W_NZ;
   double* R_r = work + W_VEC;
   double* x_r = R_r + 9;
@@ -252,12 +242,29 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
   scale = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, work, iwork);
   for (r = 0; r < 6; ++r) x_dot[r] = u[r];
   if (adapt) {
-    for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; }
-    vsgen_fixed_camera_update_terms(Gamma, nz, nz + 192, e, pt, alpha, x_dot + 6, x_dot + 6 + P,
-                           Gamma_inv_acc, weight, work);
-    n_proj = vsgen_fixed_camera_project(Gamma, nz + 192 + 208, z_hat, eps, x_dot + 6, work);
+    const double* Wbar_nz = nz + 192;
+    const double* Zd_nz = nz + 192 + 208;
+    const double* g = work + W_G;
+    const double* scales = work + W_SC;
+    double wt[NR], sdot = 0.0;
+    int i, j, kk;
+    for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; wt[r] = 0.0; }
+    vsgen_fixed_camera_update_terms(Gamma, nz, Wbar_nz, e, pt, alpha, x_dot + 6, x_dot + 6 + P, work);
+    n_proj = vsgen_fixed_camera_project(Gamma, Zd_nz, z_hat, eps, x_dot + 6, work);
+    for (j = 0; j < P; ++j) {
+      const double tj = theta[j] - theta_hat[j];
+      for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk) wt[WB_row[kk]] += Wbar_nz[kk] * tj;
+      sdot -= 2.0 * tj * g[j];
+    }
+    for (r = 0; r < NR; ++r) sdot += 2.0 * wt[r] * wt[r];
+    for (i = 0; i < NPTS; ++i)
+      if (scales[i] != 0.0)
+        for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
+          sdot += 2.0 * scales[i] * Zd_nz[ZD_rnz[kk]]
+                  * (theta[ZD_rcol[kk]] - theta_hat[ZD_rcol[kk]]);
+    x_dot[NX - 1] = sdot;
   } else {
-    memset(x_dot + 6, 0, sizeof(double) * (NX1 - 6));
+    memset(x_dot + 6, 0, sizeof(double) * (NX - 6));
   }
   memcpy(info, u, sizeof(double) * 6);
   memcpy(info + 6, p, sizeof(double) * NR);
@@ -269,33 +276,29 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
 
 int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
                   double* work, long long* iwork) {
-  memset(x_dot + NX1, 0, sizeof(double) * (NX - NX1));
-  return rhs_core(x, params, x_dot, info, x_dot + NX1, 1.0, work, iwork);
+  return rhs_core(x, params, x_dot, info, work, iwork);
 }
 
 int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt, int method,
                        double* x_next, double* info, double* work, long long* iwork) {
   double* k1 = work + W_STAGES;
-  double* k2 = k1 + NX1;
-  double* k3 = k2 + NX1;
-  double* k4 = k3 + NX1;
-  double* tmp = k4 + NX1;
-  double* Ginv = x_next + NX1;
+  double* k2 = k1 + NX;
+  double* k3 = k2 + NX;
+  double* k4 = k3 + NX;
+  double* tmp = k4 + NX;
   double scratch[32];
   long i;
-  memcpy(Ginv, x + NX1, sizeof(double) * (NX - NX1));
+  rhs_core(x, params, k1, info, work, iwork);
   if (method == 1) {
-    rhs_core(x, params, k1, info, Ginv, dt, work, iwork);
-    for (i = 0; i < NX1; ++i) x_next[i] = x[i] + dt * k1[i];
+    for (i = 0; i < NX; ++i) x_next[i] = x[i] + dt * k1[i];
     return 0;
   }
-  rhs_core(x, params, k1, info, Ginv, dt / 6.0, work, iwork);
-  for (i = 0; i < NX1; ++i) tmp[i] = x[i] + 0.5 * dt * k1[i];
-  rhs_core(tmp, params, k2, scratch, Ginv, dt / 3.0, work, iwork);
-  for (i = 0; i < NX1; ++i) tmp[i] = x[i] + 0.5 * dt * k2[i];
-  rhs_core(tmp, params, k3, scratch, Ginv, dt / 3.0, work, iwork);
-  for (i = 0; i < NX1; ++i) tmp[i] = x[i] + dt * k3[i];
-  rhs_core(tmp, params, k4, scratch, Ginv, dt / 6.0, work, iwork);
-  for (i = 0; i < NX1; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * dt * k1[i];
+  rhs_core(tmp, params, k2, scratch, work, iwork);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * dt * k2[i];
+  rhs_core(tmp, params, k3, scratch, work, iwork);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + dt * k3[i];
+  rhs_core(tmp, params, k4, scratch, work, iwork);
+  for (i = 0; i < NX; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
   return 0;
 }

@@ -13,21 +13,19 @@ extern "C" {
 #define vsgen_fixed_camera_P 120
 #define vsgen_fixed_camera_N 4
 #define vsgen_fixed_camera_NR 8
-#define vsgen_fixed_camera_N_STATE 28926   /* q(6), theta_hat(p), Gamma(p*p), Gamma_inv(p*p) */
-#define vsgen_fixed_camera_N_PARAMS 67 /* A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), p_d(2N), k, alpha, eps, u_max, adapt */
+#define vsgen_fixed_camera_N_STATE 14527   /* q(6), theta_hat(p), Gamma(p*p), s = Theta~' Gamma^-1 Theta~ (1) */
+#define vsgen_fixed_camera_N_PARAMS 187 /* A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), p_d(2N), k, alpha, eps, u_max, adapt, Theta(p) */
 #define vsgen_fixed_camera_N_INFO 32     /* u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections */
 
 /* Sizes of the work arrays the caller provides (doubles, long longs). */
 int vsgen_fixed_camera_work_size(void);
 int vsgen_fixed_camera_iwork_size(void);
 
-/* The update-law terms of (44), (48), (49) from the nonzeros of W3 and Wbar:
- * theta_dot = Gamma (alpha Wbar^T p_tilde + W3^T e),  Gamma_dot = -2 Gamma Wbar^T Wbar Gamma,
- * and Gamma_inv_acc += weight * 2 Wbar^T Wbar (skipped when NULL). */
+/* The update-law terms of (44), (49) from the nonzeros of W3 and Wbar:
+ * theta_dot = Gamma (alpha Wbar^T p_tilde + W3^T e),  Gamma_dot = -2 Gamma Wbar^T Wbar Gamma. */
 void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
                             const double* e, const double* p_tilde, double alpha,
-                            double* theta_dot, double* Gamma_dot, double* Gamma_inv_acc,
-                            double weight, double* work);
+                            double* theta_dot, double* Gamma_dot, double* work);
 
 /* Gamma-weighted projection keeping every predicted depth W2 Theta_hat_2i >= eps;
  * returns the number of constraints it acted on. */
@@ -42,7 +40,8 @@ int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, con
                               double* u, double* p_hat, double* z_hat, double* theta_dot,
                               double* Gamma_dot, double* work, long long* iwork);
 
-/* The closed-loop vector field: plant q_dot = u, control (27), projected (44), (48), (49). */
+/* The closed-loop vector field: plant q_dot = u, control (27), projected (44), (49), and the
+ * rate of s = Theta~' Gamma^-1 Theta~ from (48) for the Lyapunov function (Theta in params). */
 int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
                   double* work, long long* iwork);
 

@@ -18,7 +18,8 @@ class BackendError(RuntimeError):
 
 @dataclass
 class ClosedLoopState:
-    """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ, Γ⁻¹] (column-major)."""
+    """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ (column-major), s], with
+    s = Θ̃ᵀΓ⁻¹Θ̃ the parameter part of the Lyapunov function (NaN when the true Θ is unknown)."""
 
     x: np.ndarray
     p: int
@@ -37,30 +38,31 @@ class ClosedLoopState:
         return self.x[6 + p:6 + p + p * p].reshape(p, p, order="F")
 
     @property
-    def Gamma_inv(self) -> np.ndarray:
-        p = self.p
-        return self.x[6 + p + p * p:].reshape(p, p, order="F")
+    def s(self) -> float:
+        return float(self.x[-1])
 
     def copy(self) -> "ClosedLoopState":
         return ClosedLoopState(self.x.copy(), self.p)
 
     @classmethod
-    def initial(cls, q, theta_hat, Gamma) -> "ClosedLoopState":
-        """The state at t = 0 with Γ⁻¹ computed from Γ (exactly, when Γ is diagonal)."""
+    def initial(cls, q, theta_hat, Gamma, theta=None) -> "ClosedLoopState":
+        """The state at t = 0; s = Θ̃ᵀΓ⁻¹Θ̃ with Γ⁻¹ exact when Γ is diagonal."""
         G = np.asarray(Gamma, float)
-        d = np.diagonal(G)
-        if np.array_equal(G, np.diag(d)):
-            G_inv = np.diag(1.0 / d)
-        else:
-            G_inv = np.linalg.inv(G)
-        return cls.pack(q, theta_hat, G, G_inv)
+        s = float("nan")
+        if theta is not None:
+            tt = np.asarray(theta, float) - np.asarray(theta_hat, float)
+            d = np.diagonal(G)
+            if np.array_equal(G, np.diag(d)):
+                s = float(tt @ (tt / d))
+            else:
+                s = float(tt @ np.linalg.solve(G, tt))
+        return cls.pack(q, theta_hat, G, s)
 
     @classmethod
-    def pack(cls, q, theta_hat, Gamma, Gamma_inv) -> "ClosedLoopState":
+    def pack(cls, q, theta_hat, Gamma, s) -> "ClosedLoopState":
         p = len(theta_hat)
         x = np.concatenate([np.asarray(q, float), np.asarray(theta_hat, float),
-                            np.asarray(Gamma, float).ravel(order="F"),
-                            np.asarray(Gamma_inv, float).ravel(order="F")])
+                            np.asarray(Gamma, float).ravel(order="F"), [float(s)]])
         return cls(x, p)
 
 
@@ -154,6 +156,9 @@ class Backend:
     def jacob0(self, q, dh) -> np.ndarray:
         return self._robot("jacob0")(np.asarray(q, float), dh)[0]
 
-    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True):
+    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
+                    theta=None):
+        """The closed loop; ``theta`` (the true Θ) enables s = Θ̃ᵀΓ⁻¹Θ̃ for V."""
         from .closed_loop import PythonClosedLoop
-        return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt)
+        return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
+                                theta)

@@ -94,14 +94,17 @@ class CBackend(Backend):
             return (res[0].reshape(6, 6, order="F"),)
         return run
 
-    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True):
-        return CClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt)
+    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
+                    theta=None):
+        return CClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
+                           theta)
 
 
 class CClosedLoop:
     """The whole RK4/Euler step in the generated kernel: one C call per step."""
 
-    def __init__(self, be: CBackend, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt):
+    def __init__(self, be: CBackend, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
+                 theta=None):
         kern = be.spec["kernel"]
         self.p, self.n = be.p, be.n_points
         lib, pre = be.lib, be.prefix
@@ -118,7 +121,9 @@ class CClosedLoop:
             np.asarray(A_bar, float).ravel(order="F"), np.asarray(R_c, float).ravel(order="F"),
             np.asarray(p_c, float).ravel(), np.asarray(x_p, float).ravel(order="F"),
             dh.a, dh.d, dh.alpha, dh.offset, np.asarray(p_d, float),
-            [k, alpha, epsilon, u_max, 1.0 if adapt else 0.0]])
+            [k, alpha, epsilon, u_max, 1.0 if adapt else 0.0],
+            np.zeros(be.p) if theta is None else np.asarray(theta, float)])
+        self.theta = None if theta is None else np.asarray(theta, float)
         if self.params.size != kern["n_params"]:
             raise BackendError(f"closed loop: {self.params.size} parameters, the kernel expects {kern['n_params']}")
         self.n_state, self.n_info = kern["n_state"], kern["n_info"]
@@ -134,7 +139,7 @@ class CClosedLoop:
         self._p_d = np.asarray(p_d, float).copy()
 
     def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
-        return ClosedLoopState.initial(q0, theta_hat0, Gamma0)
+        return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
     def _info(self, info: np.ndarray) -> dict:
         """Views into this step's own info array (no copies)."""

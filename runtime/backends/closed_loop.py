@@ -8,14 +8,15 @@ from .base import ClosedLoopState
 
 
 def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):
-    """Θ̂̇ before projection (44), Γ̇ (49) and d(Γ⁻¹)/dt (48)."""
+    """Θ̂̇ before projection (44), Γ̇ (49), and g = αW̄ᵀp̃ + W3ᵀe (so Θ̂̇ = Γg)."""
     g = alpha * Wbar.T @ p_tilde + W3.T @ e
     Y = Wbar @ Gamma
-    return Gamma @ g, -2.0 * Y.T @ Y, 2.0 * Wbar.T @ Wbar
+    return Gamma @ g, -2.0 * Y.T @ Y, g
 
 
-def project(Gamma, Zd, z_hat, eps, theta_dot) -> int:
-    """Γ-weighted projection keeping W2Θ̂2i ≥ ε (in place); returns how many acted."""
+def project(Gamma, Zd, z_hat, eps, theta_dot, scales=None) -> int:
+    """Γ-weighted projection keeping W2Θ̂2i ≥ ε (in place): Θ̂̇ −= scales_i Γ a_i with a_i the
+    row i of Zd; returns how many acted (and fills ``scales`` when given)."""
     count = 0
     for i in range(len(z_hat)):
         if z_hat[i] > eps:
@@ -29,6 +30,8 @@ def project(Gamma, Zd, z_hat, eps, theta_dot) -> int:
         if denom <= 0.0:
             continue
         theta_dot -= (slope / denom) * Ga
+        if scales is not None:
+            scales[i] = slope / denom
         count += 1
     return count
 
@@ -36,7 +39,8 @@ def project(Gamma, Zd, z_hat, eps, theta_dot) -> int:
 class PythonClosedLoop:
     """q̇ = u, u = −kΠ̂ᵀe (27) saturated, projected (44), (48), (49)."""
 
-    def __init__(self, be, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True):
+    def __init__(self, be, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
+                 theta=None):
         self.be = be
         self.truth = (np.asarray(A_bar, float), np.asarray(R_c, float), np.asarray(p_c, float),
                       np.asarray(x_p, float))
@@ -44,9 +48,10 @@ class PythonClosedLoop:
         self.k, self.alpha, self.eps, self.u_max = float(k), float(alpha), float(epsilon), float(u_max)
         self.adapt = bool(adapt)
         self.p = be.p
+        self.theta = None if theta is None else np.asarray(theta, float)
 
     def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
-        return ClosedLoopState.initial(q0, theta_hat0, Gamma0)
+        return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
     def _rhs(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
         be, p = self.be, self.p
@@ -66,11 +71,15 @@ class PythonClosedLoop:
         if self.adapt:
             W3, Wbar = be.regressors(R, xr, J, u, pix, self.p_d, p_hat)
             e = pix - self.p_d
-            td, Gd, Gid = update_terms(st.Gamma, W3, Wbar, e, pix - p_hat, self.alpha)
-            n_proj = project(st.Gamma, be.depth_regressor(R, xr), z_hat, self.eps, td)
+            td, Gd, g = update_terms(st.Gamma, W3, Wbar, e, pix - p_hat, self.alpha)
+            Zd = be.depth_regressor(R, xr)
+            scales = np.zeros(len(z_hat))
+            n_proj = project(st.Gamma, Zd, z_hat, self.eps, td, scales)
             dx[6:6 + p] = td
             dx[6 + p:6 + p + p * p] = Gd.ravel(order="F")
-            dx[6 + p + p * p:] = Gid.ravel(order="F")
+            if self.theta is not None:   # ds/dt, s = Θ̃ᵀΓ⁻¹Θ̃: 2|W̄Θ̃|² − 2Θ̃ᵀ(g − Σ scales_i a_i)
+                tt = self.theta - th
+                dx[-1] = 2.0 * np.sum((Wbar @ tt) ** 2) - 2.0 * tt @ (g - Zd.T @ scales)
         info = {"u": u, "p": pix, "z": z, "p_hat": p_hat, "z_hat": z_hat, "e": pix - self.p_d,
                 "scale": scale, "proj_active": n_proj}
         return dx, info

@@ -349,7 +349,7 @@ def _loops(backends, name: str, cfg: str):
     s, ctl = sim.scenario, sim.scenario.controller
     assert s.configuration == cfg and s.integrator.method == "rk4"
     args = (s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, sim.alpha, ctl.epsilon, ctl.u_max)
-    loops = {b.name: b.closed_loop(*args, adapt=True) for b in (c, cas)}
+    loops = {b.name: b.closed_loop(*args, adapt=True, theta=sim.theta) for b in (c, cas)}
     G0 = np.diag(sim.gamma0_diag)
     states = {k: lp.initial_state(np.asarray(s.q0, float), sim.theta_hat0.copy(), G0) for k, lp in loops.items()}
     return loops, states, float(s.integrator.dt), c.p
@@ -361,7 +361,7 @@ def test_c_closed_loop_matches_casadi_over_20_rk4_steps(backends, name, cfg):
     assert type(loops["c"]).__name__ == "CClosedLoop" and type(loops["casadi"]).__name__ == "PythonClosedLoop"
     assert np.array_equal(states["c"].x, states["casadi"].x)
     blocks = {"q": slice(0, 6), "theta_hat": slice(6, 6 + p), "Gamma": slice(6 + p, 6 + p + p * p),
-              "Gamma_inv": slice(6 + p + p * p, None)}
+              "s": slice(6 + p + p * p, None)}
     x0 = states["c"].x.copy()
     for step in range(20):
         infos = {}
@@ -526,3 +526,29 @@ def test_cache_is_reused_and_keyed_by_content(monkeypatch, session_cache, tree_c
     third = CBackend(load_manifest(tree_copy), "fixed_camera", flags=FAST_FLAGS)
     assert third.library_path != path and len(compiles) == 2
     assert path.stat().st_mtime_ns == stat.st_mtime_ns
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+@pytest.mark.parametrize("eps_shift", [None, 0.05])
+def test_integrated_s_equals_theta_tilde_gamma_inverse_theta_tilde(backends, backend, eps_shift):
+    """s carried by the closed loop obeys ds/dt = 2|W̄Θ̃|² − 2Θ̃ᵀΓ⁻¹Θ̂̇; it must stay equal to
+    Θ̃ᵀΓ⁻¹Θ̃ computed from the integrated Γ, also while the projection acts (ε raised above the
+    predicted depths so that the constraint binds)."""
+    be = backends["camera_in_hand"][backend]
+    sim = Simulation("S1", backend=be)
+    s, ctl = sim.scenario, sim.scenario.controller
+    eps = ctl.epsilon
+    if eps_shift is not None:
+        R_r, x_r = be.fkine(s.q0, s.dh)
+        eps = float(np.max(be.predict(R_r, x_r, sim.theta_hat0)[1])) + eps_shift
+    loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, sim.alpha, eps,
+                          ctl.u_max, adapt=True, theta=sim.theta)
+    state = loop.initial_state(np.asarray(s.q0, float), sim.theta_hat0.copy(), np.diag(sim.gamma0_diag))
+    n_steps, projected = 200, 0
+    for _ in range(n_steps):
+        state, info = loop.step(state, float(s.integrator.dt))
+        projected += info["proj_active"]
+    tt = sim.theta - state.theta_hat
+    direct = float(tt @ np.linalg.solve(state.Gamma, tt))
+    assert state.s == pytest.approx(direct, rel=1e-7)
+    assert (projected > 0) == (eps_shift is not None)

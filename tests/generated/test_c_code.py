@@ -150,7 +150,7 @@ def cases(c_backends, tmp_path_factory):
         Gamma = 0.5 * (Gamma + Gamma.T)
         k, alpha, u_max = float(ctl.k), float(sim.alpha), float(ctl.u_max)
         loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, sim.alpha,
-                              ctl.epsilon, ctl.u_max, adapt=True)
+                              ctl.epsilon, ctl.u_max, adapt=True, theta=sim.theta)
         state = loop.initial_state(q0, th, Gamma)
         dt = float(s.integrator.dt)
         ctrl_in = [R_r.ravel(order="F"), x_r, J_r.ravel(order="F"), p, np.asarray(s.p_d, float), th,
@@ -209,7 +209,7 @@ def compare_with_ctypes(got: dict, case: dict, tol: float = 1e-12) -> None:
     for key in ("u", "p_hat", "z_hat", "theta_dot", "Gamma_dot"):
         assert_close(f"controller_step {key}", got[key], want[key], tol)
     blocks = {"q": slice(0, 6), "theta_hat": slice(6, 6 + P), "Gamma": slice(6 + P, 6 + P + P * P),
-              "Gamma_inv": slice(6 + P + P * P, None)}
+              "s": slice(6 + P + P * P, None)}
     info = {"u": slice(0, 6), "p": slice(6, 6 + 2 * n), "z": slice(6 + 2 * n, 6 + 3 * n),
             "p_hat": slice(6 + 3 * n, 6 + 5 * n), "z_hat": slice(6 + 5 * n, 6 + 6 * n),
             "scale": slice(6 + 6 * n, 7 + 6 * n), "projections": slice(7 + 6 * n, 8 + 6 * n)}
