@@ -98,8 +98,8 @@ def kernel_work_size(s: dict) -> int:
     p, nr, n = s["P"], s["NR"], s["N"]
     vec = 9 + 3 + 36 + nr + n + 6 + nr + nr
     pp = -(-p // 8) * 8                  # p padded to whole 8-tiles (TB in kernel.c.in)
-    return (p + nr * pp + p + n + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"]
-            + 5 * (6 + p + p * p + 1))
+    return (p + nr * pp + p + n + 8 * nr * pp + 2 * nr + nr * nr
+            + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"] + 5 * (6 + p + 1))
 
 
 def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) -> dict:

@@ -147,6 +147,9 @@ def _lam_max_sym(A: NDArray[np.float64], zrows: NDArray[np.float64]) -> float:
     return float(np.max(np.linalg.eigvalsh(B @ B.T)))
 
 
+CHUNK_STEPS = 100      # steps per closed-loop call (the C route logs them in C)
+
+
 def _with_theta(state: Any, theta_hat: NDArray[np.float64],
                 theta: NDArray[np.float64] | None = None) -> Any:
     """A copy of ``state`` with Θ̂ replaced; s = Θ̃ᵀΓ⁻¹Θ̃ recomputed for the new Θ̂ (the only
@@ -381,56 +384,84 @@ class Simulation:
         L_ph, L_z, L_zh, L_th = log["p_hat"], log["z"], log["z_hat"], log["theta_hat"]
         L_V, L_s, L_pa = log["V"], log["scale"], log["proj_active"]
         sample = mon.sample
-        isfinite, sqrt = math.isfinite, math.sqrt
+        isfinite, _sqrt = math.isfinite, math.sqrt
+        # steps run in chunks (one C call each on the C route); every logged sample is then
+        # checked in order. A chunk is cut short where the sign guard acts or a monitor stops
+        # the run: the state there is rebuilt by stepping from the chunk's start.
+        chunk = max(1, min(CHUNK_STEPS, period))
+        i = 0
         with np.errstate(all="ignore"):
-            for i in range(n + 1):
-                if stop_event is not None and stop_event.is_set():
-                    return state, True
-                t = i * dt
-                if i < n:
-                    new_state, info = loop.step(state, dt, method=method)
-                else:
-                    new_state, info = state, loop.evaluate(state)
-                if guard and info["z_hat"].max() < 0.0:
+            while i <= n:
+                k = min(chunk, n - i)
+                if k > 0:
+                    end_state, logs = loop.run(state, dt, k, method=method)
+                else:                                   # the last sample, t = T: no step
+                    info = loop.evaluate(state)
+                    end_state = state
+                    logs = {"q": state.q[None], "theta_hat": state.theta_hat[None],
+                            "s": np.array([state.s]), "u": info["u"][None], "p": info["p"][None],
+                            "z": info["z"][None], "p_hat": info["p_hat"][None],
+                            "z_hat": info["z_hat"][None], "scale": np.array([info["scale"]]),
+                            "proj_active": np.array([info["proj_active"]])}
+                rows = len(logs["s"])
+                L_q[i:i + rows] = logs["q"]
+                L_th[i:i + rows] = logs["theta_hat"]
+                L_u[i:i + rows] = logs["u"]
+                L_p[i:i + rows] = logs["p"]
+                L_ph[i:i + rows] = logs["p_hat"]
+                L_z[i:i + rows] = logs["z"]
+                L_zh[i:i + rows] = logs["z_hat"]
+                L_s[i:i + rows] = logs["scale"]
+                L_pa[i:i + rows] = logs["proj_active"]
+                E = logs["p"] - s.p_d
+                L_e[i:i + rows] = E
+                E2 = E * E
+                L_t[i:i + rows] = (i + np.arange(rows)) * dt
+                L_V[i:i + rows] = 0.5 * np.sum(logs["z"] * (E2[:, 0::2] + E2[:, 1::2]), axis=1) \
+                    + 0.5 * logs["s"]
+                rms_rows = np.sqrt(np.sum(E2, axis=1) / N)
+                uinf_rows = np.max(np.abs(logs["u"]), axis=1)
+                flip_rows = np.flatnonzero(np.max(logs["z_hat"], axis=1) < 0.0) if guard else []
+                flip = int(flip_rows[0]) if len(flip_rows) else None
+                cut = None
+                for j in range(rows if flip is None else flip):
+                    if stop_event is not None and stop_event.is_set():
+                        return self._replay(loop, state, dt, j, method), True
+                    ii = i + j
+                    t = ii * dt
+                    q = L_q[ii]
+                    stop = sample(t, L_p[ii], L_z[ii], float(rms_rows[j]), L_u[ii], float(uinf_rows[j]),
+                                  float(L_V[ii]), isfinite(float(q.sum())), int(L_pa[ii]))
+                    done[0] = ii + 1  # a sample counts once it has been checked
+                    if stop is not None:
+                        cut = j
+                        break
+                    if ii % period == 0:
+                        self._periodic(t, q, L_p[ii], L_th[ii], L_z[ii], ibvs=False)
+                        if bar is not None and ii:
+                            self._tick(bar, ii, float(rms_rows[j]))
+                if cut is not None:
+                    return self._replay(loop, state, dt, cut, method), False
+                if flip is not None:
+                    state = self._replay(loop, state, dt, flip, method)
+                    t = (i + flip) * dt
                     state = _with_theta(state, -state.theta_hat, self.theta)
                     mon.sign_flip(t, "all predicted depths negative: Θ̂ → −Θ̂ (sign-branch guard)")
-                    if i < n:
-                        new_state, info = loop.step(state, dt, method=method)
-                    else:
-                        new_state, info = state, loop.evaluate(state)
-                q, th = state.q, state.theta_hat
-                z, e, u, p = info["z"], info["e"], info["u"], info["p"]
-                e2 = e * e
-                V = 0.5 * float(z @ (e2[0::2] + e2[1::2])) \
-                    + 0.5 * state.s
-                L_t[i] = t
-                L_q[i] = q
-                L_u[i] = u
-                L_p[i] = p
-                L_e[i] = e
-                L_ph[i] = info["p_hat"]
-                L_z[i] = z
-                L_zh[i] = info["z_hat"]
-                L_th[i] = th
-                L_V[i] = V
-                L_s[i] = info["scale"]
-                pa = info["proj_active"]
-                L_pa[i] = pa
-                rms = sqrt(float(e2.sum()) / N)
-                u_inf = max(map(abs, u.tolist()))
-                stop = sample(t, p, z, rms, u, u_inf, V, isfinite(float(q.sum())), pa)
-                done[0] = i + 1  # a sample counts once it has been checked
-                if stop is not None:
-                    return state, False
-                if i % period == 0:
-                    if not isfinite(float(state.Gamma.sum())):
-                        mon._stop(t, "diverged", "non-finite Γ")
-                        return state, False
-                    self._periodic(t, q, p, th, z, ibvs=False)
-                    if bar is not None and i:
-                        self._tick(bar, i, rms)
-                state = new_state
+                    i += flip
+                    continue
+                if not isfinite(float(end_state.Gamma.sum())):
+                    mon._stop((i + rows) * dt, "diverged", "non-finite Γ")
+                    return end_state, False
+                state = end_state
+                i += rows if k > 0 else 1
         return state, False
+
+    @staticmethod
+    def _replay(loop: Any, state: Any, dt: float, steps: int, method: str) -> Any:
+        """The state ``steps`` steps after ``state`` (the same computation as a chunk)."""
+        for _ in range(steps):
+            state, _ = loop.step(state, dt, method=method)
+        return state
 
     def _run_ibvs(self, log: dict[str, NDArray[Any]], done: list[int], bar: Any,
                   stop_event: _StopEvent | None) -> tuple[Any, bool]:

@@ -49,6 +49,14 @@ int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_do
 int vsgen_camera_in_hand_sim_step(const double* x, const double* params, double dt, int method,
                        double* x_next, double* info, double* work, long long* iwork);
 
+/* n_steps fixed steps from x0 into x_final (x_buf: NX doubles of scratch). Row k of log_small
+ * (NS = 6 + p + 1 entries: q, theta_hat, s) and of log_info (N_INFO entries) describe the
+ * state at the start of step k. */
+#define vsgen_camera_in_hand_N_SMALL (6 + 120 + 1)
+int vsgen_camera_in_hand_sim_run(const double* x0, const double* params, double dt, int method, int n_steps,
+                      double* x_final, double* log_small, double* log_info, double* x_buf,
+                      double* work, long long* iwork);
+
 #ifdef __cplusplus
 }
 #endif

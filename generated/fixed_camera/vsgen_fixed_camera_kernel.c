@@ -11,6 +11,7 @@
 #define NR 8
 #define NPTS 4
 #define NX 14527                           /* q, theta_hat, Gamma, s */
+#define NS (6 + P + 1)                          /* the small part: q, theta_hat, s */
 #define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
 
 static const int W3_colptr[P + 1] = {0, 4, 8, 12, 12, 16, 20, 24, 24, 32, 40, 48, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 66, 68, 70, 72, 74, 76, 78, 80, 82, 84, 85, 86, 87, 88, 89, 90, 91, 92, 93, 94, 95, 96, 97, 98, 99, 100, 101, 102, 104, 106, 108, 110, 112, 114, 116, 118, 120, 121, 122, 123, 124, 125, 126, 127, 128, 129, 130, 131, 132, 133, 134, 135, 136, 137, 138, 140, 142, 144, 146, 148, 150, 152, 154, 156, 157, 158, 159, 160, 161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 176, 178, 180, 182, 184, 186, 188, 190, 192};
@@ -31,12 +32,15 @@ static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 
 #define W_Y (W_G + P)                           /* Y = Wbar Gamma, NR x PP row-major */
 #define W_GA (W_Y + NR * PP)                    /* Gamma a, p */
 #define W_SC (W_GA + P)                         /* projection scales, N */
-#define W_KERNEL (W_SC + NPTS)
+#define W_YS (W_SC + NPTS)                      /* the RK4 stages' Y, 4 x NR x PP */
+#define W_A (W_YS + 4 * NR * PP)                /* diag(c) Y of the final Gamma update */
+#define W_LR (W_A + 4 * NR * PP)               /* low-rank scratch: Yp g, Yp a (NR each), Wbar Yp' (NR x NR) */
+#define W_KERNEL (W_LR + 2 * NR + NR * NR)
 #define W_NZ W_KERNEL                           /* W3, Wbar, Zd nonzeros */
 #define W_VEC (W_NZ + 192 + 208 + 52)   /* R_r, x_r, J_r, p, z, u, e, p_tilde */
 #define W_CASADI (W_VEC + 9 + 3 + 36 + NR + NPTS + 6 + NR + NR)
 #define W_STAGES (W_CASADI + 238)
-#define W_TOTAL (W_STAGES + 5 * NX)
+#define W_TOTAL (W_STAGES + 5 * NS)
 
 int vsgen_fixed_camera_work_size(void) { return W_TOTAL; }
 
@@ -46,6 +50,20 @@ static void block8(double* restrict out, const double* restrict a, const double*
   int r;
   for (r = 0; r < NR; ++r) {
     const double ar = a[r];
+    const double* restrict y = Y + (long)r * PP;
+    s0 += ar * y[0]; s1 += ar * y[1]; s2 += ar * y[2]; s3 += ar * y[3];
+    s4 += ar * y[4]; s5 += ar * y[5]; s6 += ar * y[6]; s7 += ar * y[7];
+  }
+  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
+  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+}
+
+/* out[0..8) = sum_r A[r, j] Y[r, 0..8) over the 4 NR rows of the RK4 stages (stride PP) */
+static void block8s(double* restrict out, const double* restrict A, const double* restrict Y) {
+  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+  int r;
+  for (r = 0; r < 4 * NR; ++r) {
+    const double ar = A[(long)r * PP];
     const double* restrict y = Y + (long)r * PP;
     s0 += ar * y[0]; s1 += ar * y[1]; s2 += ar * y[2]; s3 += ar * y[3];
     s4 += ar * y[4]; s5 += ar * y[5]; s6 += ar * y[6]; s7 += ar * y[7];
@@ -90,12 +108,16 @@ static void axpy_p(double* restrict y, double a, const double* restrict x) {
 }
 int vsgen_fixed_camera_iwork_size(void) { return 0 + 1; }
 
-void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
-                            const double* e, const double* p_tilde, double alpha,
-                            double* theta_dot, double* Gamma_dot, double* work) {
+/* The update-law terms at a stage whose gain is Gamma_s = Gamma - cp Yp' Yp (Yp: NR x PP, the
+ * previous stage's Wbar Gamma; cp = 0 for Gamma itself): g = alpha Wbar' p_tilde + W3' e,
+ * theta_dot = Gamma_s g and Y = Wbar Gamma_s, without ever forming Gamma_s. */
+static void stage_update(const double* Gamma, const double* Yp, double cp, const double* W3_nz,
+                         const double* Wbar_nz, const double* e, const double* p_tilde,
+                         double alpha, double* theta_dot, double* Y, double* work) {
   double* g = work + W_G;
-  double* Y = work + W_Y;
   double* td = theta_dot;
+  double* Ypg = work + W_LR;
+  double* M = Ypg + 2 * NR;
   int i, j, r, kk;
   for (j = 0; j < P; ++j) {
     double acc = 0.0;
@@ -123,6 +145,37 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
     }
     for (i = P; i < PP; ++i) y[i] = 0.0;
   }
+  if (cp == 0.0 || !Yp) return;
+  /* the low-rank correction: theta_dot -= cp Yp' (Yp g), Y -= cp (Wbar Yp') Yp */
+  for (r = 0; r < NR; ++r) {
+    double acc = 0.0;
+    const double* yp = Yp + (long)r * PP;
+    for (j = 0; j < P; ++j) acc += yp[j] * g[j];
+    Ypg[r] = cp * acc;
+  }
+  for (r = 0; r < NR; ++r) axpy_p(td, -Ypg[r], Yp + (long)r * PP);
+  for (r = 0; r < NR; ++r) {                     /* M[r, c] = cp sum_j Wbar[r, j] Yp[c, j] */
+    const int k0 = WB_rowptr[r], k1 = WB_rowptr[r + 1];
+    int c;
+    for (c = 0; c < NR; ++c) {
+      double acc = 0.0;
+      for (kk = k0; kk < k1; ++kk) acc += Wbar_nz[WB_rnz[kk]] * Yp[(long)c * PP + WB_rcol[kk]];
+      M[r * NR + c] = cp * acc;
+    }
+  }
+  for (r = 0; r < NR; ++r) {
+    double* y = Y + (long)r * PP;
+    int c;
+    for (c = 0; c < NR; ++c) axpy_p(y, -M[r * NR + c], Yp + (long)c * PP);
+  }
+}
+
+void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
+                            const double* e, const double* p_tilde, double alpha,
+                            double* theta_dot, double* Gamma_dot, double* work) {
+  double* Y = work + W_Y;
+  int i, j, r;
+  stage_update(Gamma, 0, 0.0, W3_nz, Wbar_nz, e, p_tilde, alpha, theta_dot, Y, work);
   /* Gamma_dot = -2 Y^T Y, column by column, eight rows at a time with the sums over the NR rows
    * of Y in registers (compilers vectorize the eight). Every entry adds the same products in the
    * same order as its transpose, so Gamma_dot is exactly symmetric. Y rows are padded to PP. */
@@ -139,11 +192,13 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
   }
 }
 
-int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const double* z_hat, double eps,
-                      double* theta_dot, double* work) {
+/* Gamma_s-weighted projection (Gamma_s = Gamma - cp Yp' Yp) keeping W2 Theta_hat_2i >= eps */
+static int project_stage(const double* Gamma, const double* Yp, double cp, const double* Zd_nz,
+                         const double* z_hat, double eps, double* theta_dot, double* work) {
   double* Ga = work + W_GA;
-  double* scales = work + W_SC;                  /* theta_dot -= scales[i] Gamma a_i */
-  int i, j, kk, count = 0;
+  double* scales = work + W_SC;                  /* theta_dot -= scales[i] Gamma_s a_i */
+  double* Ypa = work + W_LR + NR;
+  int i, j, r, kk, count = 0;
   for (i = 0; i < NPTS; ++i) {
     double slope = 0.0, denom = 0.0, scale;
     scales[i] = 0.0;
@@ -154,6 +209,15 @@ int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const d
     for (j = 0; j < P; ++j) Ga[j] = 0.0;
     for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
       axpy_p(Ga, Zd_nz[ZD_rnz[kk]], Gamma + (long)ZD_rcol[kk] * P);
+    if (cp != 0.0 && Yp) {
+      for (r = 0; r < NR; ++r) {
+        double acc = 0.0;
+        for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
+          acc += Yp[(long)r * PP + ZD_rcol[kk]] * Zd_nz[ZD_rnz[kk]];
+        Ypa[r] = cp * acc;
+      }
+      for (r = 0; r < NR; ++r) axpy_p(Ga, -Ypa[r], Yp + (long)r * PP);
+    }
     for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
       denom += Zd_nz[ZD_rnz[kk]] * Ga[ZD_rcol[kk]];
     if (denom <= 0.0) continue;
@@ -163,6 +227,11 @@ int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const d
     ++count;
   }
   return count;
+}
+
+int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const double* z_hat, double eps,
+                      double* theta_dot, double* work) {
+  return project_stage(Gamma, 0, 0.0, Zd_nz, z_hat, eps, theta_dot, work);
 }
 
 /* core: u, p_hat, z_hat, W3 (at the unsaturated u), Wbar, Zd; returns the saturation scale */
@@ -202,14 +271,16 @@ int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, con
   return 0;
 }
 
-/* The closed-loop vector field. The last state s = Θ̃ᵀ Γ⁻¹ Θ̃ (for V) has
- * ds/dt = 2|W̄Θ̃|² − 2Θ̃ᵀΓ⁻¹ dΘ̂/dt with Γ⁻¹ dΘ̂/dt = g − Σ scales_i a_i (eqs. 44, 48):
- * no p×p inverse is ever needed. The true Θ follows the other parameters. */
-static int rhs_core(const double* x, const double* params, double* x_dot, double* info,
-                    double* work, long long* iwork) {
-  const double* q = x;
-  const double* theta_hat = x + 6;
-  const double* Gamma = x + 6 + P;
+/* The closed-loop vector field at one stage. xs = [q, theta_hat, s] (NS entries); the stage's
+ * gain is Gamma_s = Gamma - cp Yp' Yp. Writes ds = d/dt [q, theta_hat, s] and Y = Wbar Gamma_s
+ * (so that d Gamma_s/dt = -2 Y' Y). With s = Θ̃ᵀ Γ⁻¹ Θ̃ (for V):
+ * ds/dt = 2|W̄Θ̃|² − 2Θ̃ᵀΓ⁻¹ dΘ̂/dt and Γ⁻¹ dΘ̂/dt = g − Σ scales_i a_i (eqs. 44, 48), so no
+ * p×p inverse is needed. The true Θ follows the other parameters. */
+static int stage_eval(const double* xs, const double* Gamma, const double* Yp, double cp,
+                      const double* params, double* ds, double* Y, double* info,
+                      double* work, long long* iwork) {
+  const double* q = xs;
+  const double* theta_hat = xs + 6;
   const double* A_bar = params;
   const double* dh = params + 18 + 3 * NPTS;
   const double* p_d = dh + 24;
@@ -240,7 +311,7 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
   res[0] = p; res[1] = z;
   vsgen_fixed_camera_pixels(arg, res, iwork, work + W_CASADI, 0);
   scale = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, work, iwork);
-  for (r = 0; r < 6; ++r) x_dot[r] = u[r];
+  for (r = 0; r < 6; ++r) ds[r] = u[r];
   if (adapt) {
     const double* Wbar_nz = nz + 192;
     const double* Zd_nz = nz + 192 + 208;
@@ -249,8 +320,8 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
     double wt[NR], sdot = 0.0;
     int i, j, kk;
     for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; wt[r] = 0.0; }
-    vsgen_fixed_camera_update_terms(Gamma, nz, Wbar_nz, e, pt, alpha, x_dot + 6, x_dot + 6 + P, work);
-    n_proj = vsgen_fixed_camera_project(Gamma, Zd_nz, z_hat, eps, x_dot + 6, work);
+    stage_update(Gamma, Yp, cp, nz, Wbar_nz, e, pt, alpha, ds + 6, Y, work);
+    n_proj = project_stage(Gamma, Yp, cp, Zd_nz, z_hat, eps, ds + 6, work);
     for (j = 0; j < P; ++j) {
       const double tj = theta[j] - theta_hat[j];
       for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk) wt[WB_row[kk]] += Wbar_nz[kk] * tj;
@@ -262,9 +333,10 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
         for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
           sdot += 2.0 * scales[i] * Zd_nz[ZD_rnz[kk]]
                   * (theta[ZD_rcol[kk]] - theta_hat[ZD_rcol[kk]]);
-    x_dot[NX - 1] = sdot;
+    ds[NS - 1] = sdot;
   } else {
-    memset(x_dot + 6, 0, sizeof(double) * (NX - 6));
+    memset(ds + 6, 0, sizeof(double) * (NS - 6));
+    memset(Y, 0, sizeof(double) * NR * PP);
   }
   memcpy(info, u, sizeof(double) * 6);
   memcpy(info + 6, p, sizeof(double) * NR);
@@ -274,31 +346,114 @@ static int rhs_core(const double* x, const double* params, double* x_dot, double
   return 0;
 }
 
-int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
-                  double* work, long long* iwork) {
-  return rhs_core(x, params, x_dot, info, work, iwork);
+/* out = Gamma + sum_r c[r] Y[r,:]' Y[r,:] over the 4 NR stage rows (stride PP), written for the
+ * upper triangle in 8x8 tiles and mirrored, so that out is exactly symmetric. */
+static void sym_update(double* out, const double* Gamma, const double* Y, const double* c,
+                       double* A) {
+  int ib, jb, ii, jj, r, j;
+  double T[8][8];
+  for (r = 0; r < 4 * NR; ++r)                   /* A = diag(c) Y, once */
+    for (j = 0; j < PP; ++j) A[(long)r * PP + j] = c[r] * Y[(long)r * PP + j];
+  for (jb = 0; jb < P; jb += 8) {
+    for (ib = 0; ib <= jb; ib += 8) {
+      for (jj = 0; jj < 8; ++jj) block8s(T[jj], A + jb + jj, Y + ib);
+      for (jj = 0; jj < 8 && jb + jj < P; ++jj)
+        for (ii = 0; ii < 8 && ib + ii < P; ++ii) {
+          const long lo = (long)(jb + jj) * P + ib + ii, hi = (long)(ib + ii) * P + jb + jj;
+          if (ib == jb && ii > jj) continue;      /* the diagonal tile: upper part only */
+          out[lo] = Gamma[lo] + T[jj][ii];
+          out[hi] = out[lo];
+        }
+    }
+  }
 }
 
+int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
+                  double* work, long long* iwork) {
+  double* Y = work + W_YS;
+  double* ds = work + W_STAGES;
+  double* xs = ds + NS;
+  int i, j, r;
+  memcpy(xs, x, sizeof(double) * (6 + P));
+  xs[NS - 1] = x[NX - 1];
+  stage_eval(xs, x + 6 + P, 0, 0.0, params, ds, Y, info, work, iwork);
+  memcpy(x_dot, ds, sizeof(double) * (6 + P));
+  x_dot[NX - 1] = ds[NS - 1];
+  for (j = 0; j < P; ++j) {                      /* Gamma_dot = -2 Y' Y */
+    double a[NR];
+    for (r = 0; r < NR; ++r) a[r] = -2.0 * Y[(long)r * PP + j];
+    for (i = 0; i + 8 <= P; i += 8) block8(x_dot + 6 + P + (long)j * P + i, a, Y + i);
+    for (; i < P; ++i) {
+      double acc = 0.0;
+      for (r = 0; r < NR; ++r) acc += a[r] * Y[(long)r * PP + i];
+      x_dot[6 + P + (long)j * P + i] = acc;
+    }
+  }
+  return 0;
+}
+
+/* RK4 (method 0) or Euler (1). The Gamma part never forms the stage matrices: stage s has
+ * Gamma_s = Gamma - c_s Y_{s-1}' Y_{s-1}, and Gamma_next = Gamma - (dt/3) sum_s w_s Y_s' Y_s with
+ * w = (1, 2, 2, 1): the same RK4, in exact arithmetic, with a fraction of the memory traffic. */
 int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt, int method,
                        double* x_next, double* info, double* work, long long* iwork) {
+  const double* Gamma = x + 6 + P;
+  double* Ys = work + W_YS;
   double* k1 = work + W_STAGES;
-  double* k2 = k1 + NX;
-  double* k3 = k2 + NX;
-  double* k4 = k3 + NX;
-  double* tmp = k4 + NX;
+  double* k2 = k1 + NS;
+  double* k3 = k2 + NS;
+  double* k4 = k3 + NS;
+  double* xs = k4 + NS;
   double scratch[32];
-  long i;
-  rhs_core(x, params, k1, info, work, iwork);
+  double c[4 * NR];
+  const long YB = (long)NR * PP;
+  int i, r;
+  memcpy(xs, x, sizeof(double) * (6 + P));
+  xs[NS - 1] = x[NX - 1];
+  stage_eval(xs, Gamma, 0, 0.0, params, k1, Ys, info, work, iwork);
   if (method == 1) {
-    for (i = 0; i < NX; ++i) x_next[i] = x[i] + dt * k1[i];
+    for (i = 0; i < 6 + P; ++i) x_next[i] = x[i] + dt * k1[i];
+    x_next[NX - 1] = x[NX - 1] + dt * k1[NS - 1];
+    for (r = 0; r < NR; ++r) c[r] = -2.0 * dt;
+    for (r = NR; r < 4 * NR; ++r) c[r] = 0.0;
+    memset(Ys + YB, 0, sizeof(double) * 3 * YB);
+    sym_update(x_next + 6 + P, Gamma, Ys, c, work + W_A);
     return 0;
   }
-  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * dt * k1[i];
-  rhs_core(tmp, params, k2, scratch, work, iwork);
-  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * dt * k2[i];
-  rhs_core(tmp, params, k3, scratch, work, iwork);
-  for (i = 0; i < NX; ++i) tmp[i] = x[i] + dt * k3[i];
-  rhs_core(tmp, params, k4, scratch, work, iwork);
-  for (i = 0; i < NX; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+  for (i = 0; i < NS - 1; ++i) xs[i] = x[i] + 0.5 * dt * k1[i];
+  xs[NS - 1] = x[NX - 1] + 0.5 * dt * k1[NS - 1];
+  stage_eval(xs, Gamma, Ys, dt, params, k2, Ys + YB, scratch, work, iwork);
+  for (i = 0; i < NS - 1; ++i) xs[i] = x[i] + 0.5 * dt * k2[i];
+  xs[NS - 1] = x[NX - 1] + 0.5 * dt * k2[NS - 1];
+  stage_eval(xs, Gamma, Ys + YB, dt, params, k3, Ys + 2 * YB, scratch, work, iwork);
+  for (i = 0; i < NS - 1; ++i) xs[i] = x[i] + dt * k3[i];
+  xs[NS - 1] = x[NX - 1] + dt * k3[NS - 1];
+  stage_eval(xs, Gamma, Ys + 2 * YB, 2.0 * dt, params, k4, Ys + 3 * YB, scratch, work, iwork);
+  for (i = 0; i < 6 + P; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+  x_next[NX - 1] = x[NX - 1] + dt / 6.0 * (k1[NS - 1] + 2.0 * k2[NS - 1] + 2.0 * k3[NS - 1] + k4[NS - 1]);
+  for (r = 0; r < NR; ++r) {
+    c[r] = -dt / 3.0;
+    c[NR + r] = c[2 * NR + r] = -2.0 * dt / 3.0;
+    c[3 * NR + r] = -dt / 3.0;
+  }
+  sym_update(x_next + 6 + P, Gamma, Ys, c, work + W_A);
+  return 0;
+}
+
+int vsgen_fixed_camera_sim_run(const double* x0, const double* params, double dt, int method, int n_steps,
+                      double* x_final, double* log_small, double* log_info, double* x_buf,
+                      double* work, long long* iwork) {
+  const double* src = x0;
+  double* dst = x_final;
+  int k;
+  for (k = 0; k < n_steps; ++k) {
+    double* row = log_small + (long)k * NS;
+    memcpy(row, src, sizeof(double) * (6 + P));
+    row[NS - 1] = src[NX - 1];
+    vsgen_fixed_camera_sim_step(src, params, dt, method, dst, log_info + (long)k * 32, work, iwork);
+    src = dst;
+    dst = dst == x_final ? x_buf : x_final;
+  }
+  if (src != x_final) memcpy(x_final, src, sizeof(double) * NX);
   return 0;
 }

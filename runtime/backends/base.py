@@ -66,6 +66,25 @@ class ClosedLoopState:
         return cls(x, p)
 
 
+INFO_KEYS = ("u", "p", "z", "p_hat", "z_hat")
+
+
+def run_by_steps(loop, state: "ClosedLoopState", dt: float, n_steps: int, method: str):
+    """``loop.run`` from ``loop.step``: the final state and, per step, the state at its start
+    (q, theta_hat, s) and its info, as arrays with one row a step."""
+    rows: dict[str, list] = {k: [] for k in ("q", "theta_hat", "s", *INFO_KEYS, "scale", "proj_active")}
+    for _ in range(n_steps):
+        rows["q"].append(state.q.copy())
+        rows["theta_hat"].append(state.theta_hat.copy())
+        rows["s"].append(state.s)
+        state, info = loop.step(state, dt, method=method)
+        for k in INFO_KEYS:
+            rows[k].append(np.asarray(info[k]))
+        rows["scale"].append(info["scale"])
+        rows["proj_active"].append(info["proj_active"])
+    return state, {k: np.array(v) for k, v in rows.items()}
+
+
 def as_input(fn: str, name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     """Check and convert one input; vectors may be given as (n,) or (n, 1)."""
     try:

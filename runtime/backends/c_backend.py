@@ -132,6 +132,9 @@ class CClosedLoop:
         # raw addresses (c_void_p) keep the per-step call cheap; the arrays are kept alive here
         VP = ct.c_void_p
         self._step.argtypes = [VP, VP, ct.c_double, ct.c_int, VP, VP, VP, VP]
+        self._run = getattr(lib, f"{pre}_sim_run")
+        self._run.argtypes = [VP, VP, ct.c_double, ct.c_int, ct.c_int, VP, VP, VP, VP, VP, VP]
+        self._x_buf = np.empty(kern["n_state"])
         self._rhs = getattr(lib, f"{pre}_rhs")
         self._rhs.argtypes = [VP, VP, VP, VP, VP, VP]
         self._pp = self.params.ctypes.data
@@ -166,3 +169,20 @@ class CClosedLoop:
         self._rhs(x.ctypes.data, self._pp, dx.ctypes.data, info.ctypes.data, self._pw, self._piw)
         self.info = info
         return self._info(info)
+
+    def run(self, state: ClosedLoopState, dt: float, n_steps: int, method: str = "rk4"):
+        """``n_steps`` steps in one C call; per step the state at its start (q, theta_hat, s)
+        and its info, as arrays with one row a step (as ``base.run_by_steps``)."""
+        n, p, k = self.n, self.p, int(n_steps)
+        small = np.empty((k, 6 + p + 1))
+        info = np.empty((k, self.n_info))
+        x_final = np.empty(self.n_state)
+        x = np.ascontiguousarray(state.x, dtype=float)
+        self._run(x.ctypes.data, self._pp, float(dt), 1 if method == "euler" else 0, k,
+                  x_final.ctypes.data, small.ctypes.data, info.ctypes.data, self._x_buf.ctypes.data,
+                  self._pw, self._piw)
+        logs = {"q": small[:, :6], "theta_hat": small[:, 6:6 + p], "s": small[:, -1],
+                "u": info[:, :6], "p": info[:, 6:6 + 2 * n], "z": info[:, 6 + 2 * n:6 + 3 * n],
+                "p_hat": info[:, 6 + 3 * n:6 + 5 * n], "z_hat": info[:, 6 + 5 * n:6 + 6 * n],
+                "scale": info[:, 6 + 6 * n], "proj_active": info[:, 7 + 6 * n].astype(np.int64)}
+        return ClosedLoopState(x_final, p), logs

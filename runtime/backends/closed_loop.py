@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import ClosedLoopState
+from .base import ClosedLoopState, run_by_steps
 
 
 def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):
@@ -96,3 +96,7 @@ class PythonClosedLoop:
         k3, _ = self._rhs(x + 0.5 * dt * k2)
         k4, _ = self._rhs(x + dt * k3)
         return ClosedLoopState(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), self.p), info
+
+    def run(self, state: ClosedLoopState, dt: float, n_steps: int, method: str = "rk4"):
+        """``n_steps`` steps; see ``base.run_by_steps``."""
+        return run_by_steps(self, state, dt, n_steps, method)
