@@ -657,3 +657,53 @@ def test_a_simulation_can_run_twice_with_the_same_result(backends):
     a, b = sim.run(), sim.run()
     np.testing.assert_array_equal(a.trajectory["q"], b.trajectory["q"])
     assert a.events == b.events and a.summary["event_counts"] == b.summary["event_counts"]
+
+
+class _FakeNegativeDepthBackend:
+    """A real backend whose closed loop reports, once, all predicted depths negative in the
+    middle of a chunk: the guard must cut the chunk there, rebuild the state by stepping, flip
+    Θ̂, and go on (the real ẑ is then negative, so it flips straight back)."""
+
+    def __init__(self, be, at_step: int):
+        self._be, self._at = be, at_step
+
+    def __getattr__(self, name):
+        return getattr(self._be, name)
+
+    def closed_loop(self, *args, **kwargs):
+        inner = self._be.closed_loop(*args, **kwargs)
+        outer = self
+
+        class Loop:
+            done = 0
+
+            def __getattr__(self, name):
+                return getattr(inner, name)
+
+            def run(self, state, dt, n_steps, method="rk4"):
+                end, logs = inner.run(state, dt, n_steps, method)
+                start = Loop.done
+                Loop.done += n_steps
+                if start <= outer._at < start + n_steps and outer._at >= 0:
+                    logs = dict(logs)
+                    logs["z_hat"] = logs["z_hat"].copy()
+                    logs["z_hat"][outer._at - start] = -1.0
+                    outer._at = -1                   # once
+                return end, logs
+
+        return Loop()
+
+
+def test_sign_guard_mid_chunk_replays_and_flips(backends):
+    s = short("S1", T=0.5)
+    be = backends(s.configuration)
+    plain = simulate(s, be)
+    r = simulate(s, _FakeNegativeDepthBackend(be, at_step=137))
+    flips = [e for e in r.events if e["kind"] == "sign_flip"]
+    assert r.summary["sign_flips"] == 2 and len(flips) == 2
+    assert flips[0]["time"] == pytest.approx(0.137) and flips[1]["time"] == pytest.approx(0.137)
+    # flipping twice is the identity: the run must continue exactly as the plain one (V up to
+    # its s term, which the flip recomputes exactly as Θ̃ᵀΓ⁻¹Θ̃ instead of carrying the RK4 value)
+    for key in ("q", "theta_hat", "u"):
+        np.testing.assert_allclose(r.trajectory[key], plain.trajectory[key], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r.trajectory["V"], plain.trajectory["V"], rtol=1e-7)
