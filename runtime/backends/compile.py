@@ -30,21 +30,30 @@ def compiler() -> str:
 
 
 def library(sources: list[Path], include: Path, name: str, flags: list[str] | None = None) -> Path:
-    """The compiled library for ``sources``, from the cache or freshly built."""
-    cc = compiler()
+    """The compiled library for ``sources``, from the cache or freshly built.
+
+    The cache name joins a hash of the sources and flags with a hash of the compiler's version;
+    without a compiler, a library already built from the same sources and flags is used."""
     flags = flags or CFLAGS
     h = hashlib.sha256()
-    try:
-        version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
-    except OSError as exc:
-        raise BackendError(f"cannot run the C compiler '{cc}': {exc}; use backend='casadi'") from None
-    h.update(version.encode())
     h.update(" ".join(flags).encode())
     for src in sorted(sources + list(include.glob("*.h"))):
         h.update(src.name.encode())
         h.update(src.read_bytes())
-    key = h.hexdigest()[:20]
-    target = cache_dir() / f"{name}-{key}.so"
+    src_key = h.hexdigest()[:16]
+    try:
+        cc = compiler()
+    except BackendError:
+        built = sorted(cache_dir().glob(f"{name}-{src_key}-*.so"), key=lambda p: p.stat().st_mtime)
+        if built:
+            return built[-1]
+        raise
+    try:
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+    except OSError as exc:
+        raise BackendError(f"cannot run the C compiler '{cc}': {exc}; use backend='casadi'") from None
+    cc_key = hashlib.sha256(version.encode()).hexdigest()[:8]
+    target = cache_dir() / f"{name}-{src_key}-{cc_key}.so"
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)

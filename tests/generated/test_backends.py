@@ -552,3 +552,14 @@ def test_integrated_s_equals_theta_tilde_gamma_inverse_theta_tilde(backends, bac
     direct = float(tt @ np.linalg.solve(state.Gamma, tt))
     assert state.s == pytest.approx(direct, rel=1e-7)
     assert (projected > 0) == (eps_shift is not None)
+
+
+def test_cached_library_is_used_without_a_compiler(monkeypatch, tmp_path):
+    """Once built, a library for the same sources and flags loads on a machine with no compiler."""
+    monkeypatch.setenv("VSGEN_CACHE", str(tmp_path / "cache"))
+    from vsgen.runtime.backends.c_backend import CBackend
+    m = load_manifest()
+    first = CBackend(m, "fixed_camera")
+    monkeypatch.setenv("CC", "no-such-compiler-vsgen")
+    again = CBackend(m, "fixed_camera")
+    assert again.library_path == first.library_path
