@@ -107,7 +107,6 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
     worst, k = 0.0, 0.3
     for st in states[:20]:
         Wb = ev(Wbar, st).reshape(2 * n, m.p)
-        W3v = ev(W3, st).reshape(2 * n, m.p)
         Ph = ev(Pi_hat, st).reshape(2 * n, 6)
         e = st["p"] - st["p_d"]
         tt = st["theta"] - st["theta_hat"]
@@ -120,7 +119,6 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
         zz = np.repeat(st["z"], 2)
         closed = -k * np.sum((Ph.T @ e) ** 2) - np.sum((alpha / zz - 1) * (Wb @ tt) ** 2)
         worst = max(worst, abs(Vdot - closed) / max(abs(Vdot), abs(closed)))
-        del W3v
     out.append(CheckResult("dV/dt = −k|Π̂ᵀe|² − Σ(α/z_i − 1)(W̄Θ̃)²: α ≥ max z_i suffices",
                            "(27), (44)-(49), Thm 1", cfg, "numeric, 20 random states", worst,
                            worst <= NUMERIC_TOL, "holds (erratum 7)"))
@@ -129,7 +127,7 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
     st0 = states[0]
     G = np.zeros((m.p, m.p))
     for _ in range(60):
-        st = sample_state(m, ev, rng, physical=_physical(st0, m))
+        st = sample_state(m, ev, rng, physical=st0["phys"])
         vec = st["vector"].copy()
         off = len(vec) - m.p
         vec[off:] = st["theta"]
@@ -147,10 +145,6 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
     out.append(CheckResult(f"Π̂Π̂ᵀ is {2 * n}×{2 * n} of rank {Pi_rank} ≤ 6", "(50)", cfg,
                            "numeric", float(Pi_rank), Pi_rank <= 6 < 2 * n, "fails (erratum 8)"))
     return out
-
-
-def _physical(st: dict, m: Model) -> dict:
-    return st["phys"]
 
 
 def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndarray:
