@@ -138,6 +138,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         FN_CORE=f"{prefix}_core", FN_FKINE=f"{prefix}_fkine", FN_JACOB0=f"{prefix}_jacob0",
         FN_PIXELS=f"{prefix}_pixels",
     )
+    subs.update(WORK_SIZE=kernel_work_size(subs), IWORK_SIZE=subs["CASADI_IW"] + 1)
     for ext in ("c", "h"):
         text = Template((TEMPLATES / f"kernel.{ext}.in").read_text()).substitute(subs)
         (folder / f"{prefix}_kernel.{ext}").write_text(text)

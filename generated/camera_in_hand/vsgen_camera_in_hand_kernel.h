@@ -17,7 +17,10 @@ extern "C" {
 #define vsgen_camera_in_hand_N_PARAMS 187 /* A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), p_d(2N), k, alpha, eps, u_max, adapt, Theta(p) */
 #define vsgen_camera_in_hand_N_INFO 32     /* u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections */
 
-/* Sizes of the work arrays the caller provides (doubles, long longs). */
+/* Sizes of the work arrays the caller provides (doubles, long longs), also as constants for
+ * static allocation. */
+#define vsgen_camera_in_hand_WORK_SIZE 10374
+#define vsgen_camera_in_hand_IWORK_SIZE 1
 int vsgen_camera_in_hand_work_size(void);
 int vsgen_camera_in_hand_iwork_size(void);
 

@@ -17,7 +17,10 @@ extern "C" {
 #define vsgen_fixed_camera_N_PARAMS 187 /* A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), p_d(2N), k, alpha, eps, u_max, adapt, Theta(p) */
 #define vsgen_fixed_camera_N_INFO 32     /* u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections */
 
-/* Sizes of the work arrays the caller provides (doubles, long longs). */
+/* Sizes of the work arrays the caller provides (doubles, long longs), also as constants for
+ * static allocation. */
+#define vsgen_fixed_camera_WORK_SIZE 10371
+#define vsgen_fixed_camera_IWORK_SIZE 1
 int vsgen_fixed_camera_work_size(void);
 int vsgen_fixed_camera_iwork_size(void);
 

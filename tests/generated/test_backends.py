@@ -563,3 +563,16 @@ def test_cached_library_is_used_without_a_compiler(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", "no-such-compiler-vsgen")
     again = CBackend(m, "fixed_camera")
     assert again.library_path == first.library_path
+
+
+@pytest.mark.parametrize("cfg", sorted(CONFIGURATIONS))
+def test_header_work_size_constants_match_the_kernel(cfg):
+    import re
+    be = load_backend(cfg, "c")
+    pre = be.spec["c_prefix"]
+    header = (be.manifest.root / cfg / f"{pre}_kernel.h").read_text()
+    consts = {k: int(v) for k, v in re.findall(rf"#define {pre}_(I?WORK_SIZE) (\d+)", header)}
+    for name in ("work_size", "iwork_size"):
+        getattr(be.lib, f"{pre}_{name}").restype = ct.c_int
+    assert consts["WORK_SIZE"] == getattr(be.lib, f"{pre}_work_size")() == be.spec["kernel"]["work_size"]
+    assert consts["IWORK_SIZE"] == getattr(be.lib, f"{pre}_iwork_size")() == be.spec["kernel"]["iwork_size"]
