@@ -41,7 +41,6 @@ fields by their INPUT-form dotted names (a resolved dict is first converted: ``t
 from __future__ import annotations
 
 import copy
-import difflib
 import json
 import math
 import os
@@ -54,8 +53,12 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .camera import CONFIGURATIONS, A_bar as make_A_bar, is_rotation, mbar, project, rotation
+from .camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
 from .kinematics import DH, ROBOTS, fkine
+from .scenario_fields import (  # noqa: F401  (ScenarioError is part of this module's API)
+    _ALTERNATIVES, _CONTROLLER_DEFAULTS, _INTEGRATOR_DEFAULTS, _KEYS, ROT_TOL, ScenarioError,
+    _array, _check_keys, _choice, _is_num, _num, _plain, _points, _pos_int, _ro, _rot, _table,
+    _unknown, _vec)
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
            "LAWS", "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
@@ -65,177 +68,6 @@ BUILTIN = ("S1", "S2")
 LAWS = ("adaptive", "ibvs_true", "ibvs_wrong", "transpose_frozen")
 METHODS = ("rk4", "euler")
 N_JOINTS = 6
-ROT_TOL = 1e-6
-
-_KEYS: dict[str, tuple[str, ...]] = {
-    "": ("name", "description", "configuration", "robot", "camera", "points", "estimate",
-         "start", "goal", "controller", "integrator"),
-    "robot": ("name", "dh"),
-    "robot.dh": ("a", "d", "alpha", "offset"),
-    "camera": ("fku", "fkv", "u0", "v0", "phi_deg", "A_bar", "width", "height", "R_c",
-               "R_c_axis", "R_c_angle_deg", "p_c"),
-    "points": ("x_p",),
-    "estimate": ("fku_scale", "fkv_scale", "u0_offset", "v0_offset", "A_bar", "R_c_axis",
-                 "R_c_angle_deg", "R_c", "p_c_offset", "p_c", "x_p_offset", "x_p_noise", "seed",
-                 "x_p"),
-    "start": ("q0",),
-    "goal": ("q_d", "p_d"),
-    "controller": ("law", "k", "alpha", "epsilon", "gamma0", "gamma0_target", "u_max",
-                   "ibvs_gain", "sign_guard"),
-    "integrator": ("method", "dt", "T"),
-}
-# mutually exclusive groups of keys inside a table
-_ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {
-    "robot": [(("name",), ("dh",))],
-    "camera": [(("fku", "fkv", "u0", "v0", "phi_deg"), ("A_bar",)),
-               (("R_c",), ("R_c_axis", "R_c_angle_deg"))],
-    "estimate": [(("fku_scale", "fkv_scale", "u0_offset", "v0_offset"), ("A_bar",)),
-                 (("R_c_axis", "R_c_angle_deg"), ("R_c",)),
-                 (("p_c_offset",), ("p_c",)),
-                 (("x_p_offset", "x_p_noise", "seed"), ("x_p",))],
-    "goal": [(("q_d",), ("p_d",))],
-}
-_CONTROLLER_DEFAULTS: dict[str, Any] = dict(
-    law="adaptive", k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
-    u_max=0.0, ibvs_gain=1.0, sign_guard=True)
-_INTEGRATOR_DEFAULTS: dict[str, Any] = dict(method="rk4", dt=1e-3, T=10.0)
-
-
-class ScenarioError(ValueError):
-    """Invalid scenario; ``field`` is the dotted name of the offending input field."""
-
-    def __init__(self, field: str, message: str) -> None:
-        self.field = field
-        self.detail = message
-        super().__init__(f"scenario field '{field}': {message}")
-
-
-# ---------------------------------------------------------------- typed field readers
-def _plain(x: Any) -> Any:
-    """Numpy values and tuples to plain Python (so overrides may pass numpy)."""
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    return x
-
-
-def _is_num(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _num(x: Any, field: str, cond: str = "", allow: tuple[str, ...] = ()) -> float | str:
-    """A finite number; ``cond`` in {"", ">0", ">=0"}; strings in ``allow`` pass through."""
-    if isinstance(x, str) and x in allow:
-        return x
-    what = {"": "a finite number", ">0": "a positive number", ">=0": "a number >= 0"}[cond]
-    if allow:
-        what += " or " + " or ".join(repr(a) for a in allow)
-    if not _is_num(x) or not math.isfinite(x) or (cond == ">0" and not x > 0) \
-            or (cond == ">=0" and not x >= 0):
-        raise ScenarioError(field, f"must be {what}, got {x!r}")
-    return float(x)
-
-
-def _pos_int(x: Any, field: str, minimum: int = 1) -> int:
-    if isinstance(x, bool) or not isinstance(x, int) or x < minimum:
-        raise ScenarioError(field, f"must be an integer >= {minimum}, got {x!r}")
-    return x
-
-
-def _array(x: Any, field: str, shape: tuple[int, ...], what: str) -> NDArray[np.float64]:
-    """A finite float array of the given shape (-1 = any length >= 1)."""
-    ok = isinstance(x, list)
-    if ok:
-        try:
-            a = np.array(x, dtype=float)
-        except (TypeError, ValueError):
-            ok = False
-        else:
-            flat = np.array(x, dtype=object).reshape(-1) if a.ndim == len(shape) else []
-            ok = (a.ndim == len(shape) and all(s in (-1, t) for s, t in zip(shape, a.shape))
-                  and all(_is_num(v) for v in flat) and a.size > 0)
-    if not ok:
-        raise ScenarioError(field, f"must be {what}, got {x!r}")
-    if not np.all(np.isfinite(a)):
-        raise ScenarioError(field, f"all entries must be finite, got {x!r}")
-    a.setflags(write=False)
-    return a
-
-
-def _vec(x: Any, field: str, n: int) -> NDArray[np.float64]:
-    return _array(x, field, (n,), f"a list of {n} numbers")
-
-
-def _rot(x: Any, field: str) -> NDArray[np.float64]:
-    R = _array(x, field, (3, 3), "a 3x3 list of lists (rotation matrix)")
-    if not is_rotation(R, ROT_TOL):
-        err = np.max(np.abs(R.T @ R - np.eye(3)))
-        raise ScenarioError(field, f"must be a rotation matrix (R^T R = I and det R = +1 within "
-                                   f"{ROT_TOL:g}); |R^T R - I|max = {err:.3g}, "
-                                   f"det = {np.linalg.det(R):.6g}")
-    return R
-
-
-def _choice(x: Any, field: str, allowed: tuple[str, ...]) -> str:
-    if not isinstance(x, str) or x not in allowed:
-        raise ScenarioError(field, f"must be one of {', '.join(map(repr, allowed))}, got {x!r}")
-    return x
-
-
-def _table(d: Mapping[str, Any], key: str, required: bool = True) -> dict[str, Any]:
-    """Sub-table ``key`` of ``d`` with its keys checked against the schema."""
-    path = key
-    val = d.get(key.rsplit(".", 1)[-1])
-    if val is None:
-        if required:
-            raise ScenarioError(path, f"missing table [{path}]")
-        val = {}
-    if not isinstance(val, Mapping):
-        raise ScenarioError(path, f"must be a table, got {val!r}")
-    _check_keys(val, path)
-    for alts in _ALTERNATIVES.get(path, []):
-        present = [g for g in alts if any(k in val for k in g)]
-        if len(present) > 1 and path not in ("robot", "goal"):
-            raise ScenarioError(f"{path}.{present[1][0]}", "give either "
-                                + " or ".join("/".join(g) for g in alts) + ", not both")
-    return dict(val)
-
-
-def _unknown(key: str, path: str) -> str:
-    allowed = _KEYS[path]
-    near = difflib.get_close_matches(key, allowed, n=1)
-    hint = f" (did you mean '{near[0]}'?)" if near else ""
-    where = f"[{path}]" if path else "the top level"
-    return f"unknown key {key!r}{hint}; allowed keys in {where}: {', '.join(allowed)}"
-
-
-def _check_keys(d: Mapping[str, Any], path: str) -> None:
-    for k in d:
-        if k not in _KEYS[path]:
-            raise ScenarioError(f"{path}.{k}" if path else k, _unknown(k, path))
-
-
-def _points(x: Any, field: str, n: int = -1) -> NDArray[np.float64]:
-    what = f"a list of {n if n > 0 else 'N >= 4'} points [x, y, z]"
-    P = _array(x, field, (n, 3), what)
-    if P.shape[0] < 4:
-        raise ScenarioError(field, f"needs at least 4 points, got {P.shape[0]}")
-    out = np.ascontiguousarray(P.T)
-    out.setflags(write=False)
-    return out
-
-
-def _ro(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
 # ---------------------------------------------------------------- the resolved scenario
 @dataclass(frozen=True)
 class ControllerSettings:
