@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from . import scenario as sc
 from .monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
+from .gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
 from .scenario import LAWS, Scenario, ScenarioError
 
 __all__ = ["simulate", "Simulation", "SimResult", "BACKENDS", "RMS_TIMES", "group_gamma0",
@@ -96,55 +97,6 @@ def rms_per_point(e: NDArray[np.float64]) -> NDArray[np.float64] | float:
     n = e.shape[-1] // 2
     r = np.sqrt(np.sum(e * e, axis=-1) / n)
     return float(r) if r.ndim == 0 else r
-
-
-def saturate(u: NDArray[np.float64], u_max: float) -> tuple[NDArray[np.float64], float]:
-    """Uniform scaling so that |u|∞ ≤ u_max (u_max = 0: no limit); returns (u, factor ≤ 1)."""
-    if u_max <= 0:
-        return u, 1.0
-    m = float(np.max(np.abs(u)))
-    if m > u_max:
-        s = u_max / m
-        return u * s, s
-    return u, 1.0
-
-
-def auto_alpha(z0: NDArray[np.float64], epsilon: float) -> float:
-    """α = 1 + max_i z_i(0)²/ε: eq. (45)-(47) with ρ_i = z_i(0), ε̄ = ε (conservative)."""
-    return 1.0 + float(np.max(z0)) ** 2 / epsilon
-
-
-def group_gamma0(theta_hat0: NDArray[np.float64], groups: list[str], Wbar: NDArray[np.float64],
-                 z_hat: NDArray[np.float64], alpha: float, dt: float, target: float,
-                 epsilon: float) -> tuple[NDArray[np.float64], float, float]:
-    """Diagonal of the group-scaled Γ(0) (module docstring), the factor c, and λ for c = 1."""
-    th = np.asarray(theta_hat0, dtype=float)
-    g = np.asarray(groups)
-    if g.shape != th.shape:
-        raise ValueError(f"layout.groups has {g.size} entries, Θ̂ has {th.size}")
-    overall = float(np.sqrt(np.mean(th * th)))
-    d = np.empty_like(th)
-    for name in np.unique(g):
-        idx = g == name
-        r = float(np.sqrt(np.mean(th[idx] ** 2)))
-        d[idx] = (r if r > 0 else (overall if overall > 0 else 1.0)) ** 2
-    zr = np.repeat(np.maximum(np.asarray(z_hat, dtype=float), epsilon), 2)
-    S = (Wbar * d) @ Wbar.T
-    w = 1.0 / np.sqrt(zr)
-    S = S * w[:, None] * w[None, :]
-    lam = alpha * float(np.max(np.linalg.eigvalsh(0.5 * (S + S.T))))
-    if not lam > 0 or not math.isfinite(lam):
-        raise ScenarioError("controller.gamma0", "the group rule needs a nonzero regressor W̄ at "
-                            f"t = 0 (λmax = {lam!r})")
-    c = target / (lam * dt)
-    return c * d, c, lam
-
-
-def _lam_max_sym(A: NDArray[np.float64], zrows: NDArray[np.float64]) -> float:
-    """λmax(Z⁻¹ A Aᵀ) via the similar symmetric Z^-½ A Aᵀ Z^-½ (zrows > 0)."""
-    w = 1.0 / np.sqrt(zrows)
-    B = A * w[:, None]
-    return float(np.max(np.linalg.eigvalsh(B @ B.T)))
 
 
 CHUNK_STEPS = 100      # steps per closed-loop call (the C route logs them in C)
@@ -245,7 +197,7 @@ class Simulation:
                 self.gamma0_diag = np.full(th0.size, float(ctl.gamma0))
                 self.gamma0_scale = float(ctl.gamma0)
             Pi = np.asarray(be.Pi(R_r, x_r, J, p0, p_d, th0), float)
-            stab = ctl.k * _lam_max_sym(Pi, zrows) * self.dt
+            stab = ctl.k * lam_max_sym(Pi, zrows) * self.dt
             what = "k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt"
             self.stability_goal = self._goal_stability(th0)
         else:
@@ -270,7 +222,7 @@ class Simulation:
         J = be.jacob0(s.q_d, s.dh)
         p, z = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)
         Pi = np.asarray(be.Pi(R_r, x_r, J, p, s.p_d, th), float)
-        return s.controller.k * _lam_max_sym(Pi, np.repeat(np.asarray(z, float), 2)) * self.dt
+        return s.controller.k * lam_max_sym(Pi, np.repeat(np.asarray(z, float), 2)) * self.dt
 
     # ------------------------------------------------------------ run
     def run(self, progress: bool = False, stop_event: _StopEvent | None = None,
