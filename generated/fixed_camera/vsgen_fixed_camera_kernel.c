@@ -170,15 +170,12 @@ static void stage_update(const double* Gamma, const double* Yp, double cp, const
   }
 }
 
-void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
-                            const double* e, const double* p_tilde, double alpha,
-                            double* theta_dot, double* Gamma_dot, double* work) {
-  double* Y = work + W_Y;
+/* Gamma_dot = -2 Y^T Y (49) from Y = Wbar Gamma, column by column, eight rows at a time with the
+ * sums over the NR rows of Y in registers (compilers vectorize the eight). Every entry adds the
+ * same products in the same order as its transpose, so Gamma_dot is exactly symmetric. Y rows
+ * are padded to PP. */
+static void gamma_dot(double* Gamma_dot, const double* Y) {
   int i, j, r;
-  stage_update(Gamma, 0, 0.0, W3_nz, Wbar_nz, e, p_tilde, alpha, theta_dot, Y, work);
-  /* Gamma_dot = -2 Y^T Y, column by column, eight rows at a time with the sums over the NR rows
-   * of Y in registers (compilers vectorize the eight). Every entry adds the same products in the
-   * same order as its transpose, so Gamma_dot is exactly symmetric. Y rows are padded to PP. */
   for (j = 0; j < P; ++j) {
     double a[NR];
     double* out = Gamma_dot + (long)j * P;
@@ -190,6 +187,14 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
       out[i] = acc;
     }
   }
+}
+
+void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
+                            const double* e, const double* p_tilde, double alpha,
+                            double* theta_dot, double* Gamma_dot, double* work) {
+  double* Y = work + W_Y;
+  stage_update(Gamma, 0, 0.0, W3_nz, Wbar_nz, e, p_tilde, alpha, theta_dot, Y, work);
+  gamma_dot(Gamma_dot, Y);
 }
 
 /* Gamma_s-weighted projection (Gamma_s = Gamma - cp Yp' Yp) keeping W2 Theta_hat_2i >= eps */
@@ -373,22 +378,12 @@ int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot,
   double* Y = work + W_YS;
   double* ds = work + W_STAGES;
   double* xs = ds + NS;
-  int i, j, r;
   memcpy(xs, x, sizeof(double) * (6 + P));
   xs[NS - 1] = x[NX - 1];
   stage_eval(xs, x + 6 + P, 0, 0.0, params, ds, Y, info, work, iwork);
   memcpy(x_dot, ds, sizeof(double) * (6 + P));
   x_dot[NX - 1] = ds[NS - 1];
-  for (j = 0; j < P; ++j) {                      /* Gamma_dot = -2 Y' Y */
-    double a[NR];
-    for (r = 0; r < NR; ++r) a[r] = -2.0 * Y[(long)r * PP + j];
-    for (i = 0; i + 8 <= P; i += 8) block8(x_dot + 6 + P + (long)j * P + i, a, Y + i);
-    for (; i < P; ++i) {
-      double acc = 0.0;
-      for (r = 0; r < NR; ++r) acc += a[r] * Y[(long)r * PP + i];
-      x_dot[6 + P + (long)j * P + i] = acc;
-    }
-  }
+  gamma_dot(x_dot + 6 + P, Y);
   return 0;
 }
 
