@@ -21,6 +21,7 @@ from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from .metrics import rms_per_point  # noqa: E402
 from .output import atomic_target  # noqa: E402
 
 __all__ = ["write_figures", "compare_figure", "image_plane_axes", "rms_pixel_error",
@@ -31,10 +32,7 @@ DPI = 110
 _THRESHOLDS = ((1.0, "1 px"), (0.5, "0.5 px"))
 
 
-def rms_pixel_error(e: np.ndarray) -> np.ndarray:
-    """Per-sample RMS over points, ``sqrt(sum_i |e_i|^2 / N)`` for ``e`` of shape ``(T, 2N)``."""
-    e = np.asarray(e, dtype=float)
-    return np.sqrt(np.sum(e * e, axis=1) / (e.shape[1] // 2))
+rms_pixel_error = rms_per_point     # per row of e (T, 2N): sqrt(Σ_i |e_i|² / N)
 
 
 def decimate_indices(n: int, max_points: int = MAX_POINTS) -> np.ndarray:

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from . import scenario as sc
 from .monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
+from .metrics import rms_per_point
 from .gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
 from .scenario import LAWS, Scenario, ScenarioError
 
@@ -91,14 +92,6 @@ class SimResult:
 
 
 # ---------------------------------------------------------------- small helpers
-def rms_per_point(e: NDArray[np.float64]) -> NDArray[np.float64] | float:
-    """RMS pixel error per point sqrt(Σ_i |e_i|² / N) of e (2N,) or of each row of e (T, 2N)."""
-    e = np.asarray(e, dtype=float)
-    n = e.shape[-1] // 2
-    r = np.sqrt(np.sum(e * e, axis=-1) / n)
-    return float(r) if r.ndim == 0 else r
-
-
 CHUNK_STEPS = 100      # steps per closed-loop call (the C route logs them in C)
 
 
