@@ -1,9 +1,5 @@
-"""Errors raised by the derivation engine, each naming the term or identity at fault."""
+"""Errors raised by the derivation engine, each naming the term or identity at fault (the
+classes live in :mod:`vsgen.errors`, the one taxonomy of the package)."""
+from vsgen.errors import DerivationError, VerificationError
 
-
-class DerivationError(ValueError):
-    """The geometry cannot be turned into the paper's linear parameterization."""
-
-
-class VerificationError(RuntimeError):
-    """An identity that must hold did not."""
+__all__ = ["DerivationError", "VerificationError"]

@@ -6,8 +6,8 @@ files, no compiler) or ``"numpy"`` (the generated plain-numpy module).
 """
 from __future__ import annotations
 
-from .base import Backend, BackendError, ClosedLoopState
-from .manifest import Manifest, load_manifest
+from vsgen.runtime.backends.base import Backend, BackendError, ClosedLoopState
+from vsgen.runtime.backends.manifest import Manifest, load_manifest
 
 BACKENDS = ("c", "casadi", "numpy")
 
@@ -19,13 +19,13 @@ def load_backend(configuration: str, backend: str = "c", **options) -> Backend:
         raise BackendError(f"configuration '{configuration}' is not in the generated manifest; "
                            f"allowed: {', '.join(sorted(manifest.configurations))}")
     if backend == "c":
-        from .c_backend import CBackend
+        from vsgen.runtime.backends.c_backend import CBackend
         return CBackend(manifest, configuration, **options)
     if backend == "casadi":
-        from .casadi_backend import CasadiBackend
+        from vsgen.runtime.backends.casadi_backend import CasadiBackend
         return CasadiBackend(manifest, configuration)
     if backend == "numpy":
-        from .numpy_backend import NumpyBackend
+        from vsgen.runtime.backends.numpy_backend import NumpyBackend
         return NumpyBackend(manifest, configuration)
     raise BackendError(f"backend '{backend}' is not known; allowed: {', '.join(BACKENDS)}")
 

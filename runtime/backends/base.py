@@ -11,9 +11,9 @@ from typing import Callable
 
 import numpy as np
 
+from vsgen.errors import BackendError
 
-class BackendError(RuntimeError):
-    """A generated function could not be loaded or was called wrongly."""
+
 
 
 @dataclass
@@ -178,6 +178,6 @@ class Backend:
     def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
                     theta=None):
         """The closed loop; ``theta`` (the true Θ) enables s = Θ̃ᵀΓ⁻¹Θ̃ for V."""
-        from .closed_loop import PythonClosedLoop
+        from vsgen.runtime.backends.closed_loop import PythonClosedLoop
         return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
                                 theta)

@@ -6,8 +6,8 @@ import ctypes as ct
 
 import numpy as np
 
-from .base import Backend, BackendError, ClosedLoopState
-from .compile import library
+from vsgen.runtime.backends.base import Backend, BackendError, ClosedLoopState
+from vsgen.runtime.backends.compile import library
 
 DP = ct.POINTER(ct.c_double)
 LP = ct.POINTER(ct.c_longlong)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .base import Backend, BackendError
+from vsgen.runtime.backends.base import Backend, BackendError
 
 
 class CasadiBackend(Backend):

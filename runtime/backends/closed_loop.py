@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import ClosedLoopState, run_by_steps
+from vsgen.runtime.backends.base import ClosedLoopState, run_by_steps
 
 
 def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):

@@ -9,7 +9,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .base import BackendError
+from vsgen.runtime.backends.base import BackendError
 
 CFLAGS = ["-std=c99", "-O3", "-march=native", "-fPIC", "-shared", "-Wall", "-Wextra", "-Wpedantic",
           "-Wno-unused-parameter"]

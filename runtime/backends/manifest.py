@@ -5,7 +5,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from .base import BackendError
+from vsgen.runtime.backends.base import BackendError
 
 GENERATED = Path(__file__).resolve().parent.parent.parent / "generated"
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import importlib.util
 
 
-from .. import kinematics
-from .base import Backend
+from vsgen.runtime.model import kinematics
+from vsgen.runtime.backends.base import Backend
 
 
 class NumpyBackend(Backend):

@@ -27,7 +27,7 @@ KEYS = {"identity", "equation", "configuration", "method", "residual", "passed"}
 
 def _vsgen() -> list[str]:
     exe = Path(sys.executable).with_name("vsgen")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "vsgen.runtime.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "vsgen.cli"]
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ from vsgen.runtime.backends.casadi_backend import CasadiBackend
 from vsgen.runtime.backends.closed_loop import update_terms
 from vsgen.runtime.backends.manifest import generated_dir, load_manifest
 from vsgen.runtime.backends.numpy_backend import NumpyBackend
-from vsgen.runtime.simulate import Simulation
+from vsgen.runtime.sim.simulation import Simulation
 
 CONFIGS = ("camera_in_hand", "fixed_camera")
 BACKENDS = ("c", "casadi", "numpy")

@@ -18,7 +18,7 @@ import pytest
 
 from vsgen.runtime.backends import load_backend
 from vsgen.runtime.backends.manifest import load_manifest
-from vsgen.runtime.simulate import Simulation
+from vsgen.runtime.sim.simulation import Simulation
 
 HERE = Path(__file__).resolve().parent
 HARNESS = HERE / "harness.c"

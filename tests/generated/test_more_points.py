@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from vsgen.runtime import kinematics, scenario as sc
+from vsgen.runtime.model import kinematics
+from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends.c_backend import CBackend
 from vsgen.runtime.backends.casadi_backend import CasadiBackend
 from vsgen.runtime.backends.manifest import load_manifest

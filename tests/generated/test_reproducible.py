@@ -41,7 +41,7 @@ def vsgen(*args: str, seed: str | None = None, wait: bool = True):
     env = dict(os.environ)
     if seed is not None:
         env["PYTHONHASHSEED"] = seed
-    cmd = [sys.executable, "-m", "vsgen.runtime.cli", *args]
+    cmd = [sys.executable, "-m", "vsgen.cli", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, cwd=str(ROOT))
     if not wait:

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from vsgen.derive.sampling import random_A_bar, random_rotation
-from vsgen.runtime import camera, kinematics
+from vsgen.runtime.model import camera
+from vsgen.runtime.model import kinematics
 from vsgen.runtime.backends import load_backend
 
 

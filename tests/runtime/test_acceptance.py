@@ -11,7 +11,7 @@ import pytest
 
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends import load_backend
-from vsgen.runtime.simulate import SimResult, simulate
+from vsgen.runtime.sim.simulation import SimResult, simulate
 
 _RUNS: dict[tuple, SimResult] = {}
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from vsgen.runtime import bench
+from vsgen.studies import bench
 
 REQUIRED = [
     "derive_s", "verify_s", "compile_s", "compile_default_s",
@@ -29,7 +29,7 @@ def _positive_finite(x: object) -> bool:
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, dict, Path]:
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    proc = subprocess.run([sys.executable, "-m", "vsgen.runtime.cli", "bench", "--quick", "--json",
+    proc = subprocess.run([sys.executable, "-m", "vsgen.cli", "bench", "--quick", "--json",
                            "--out", str(out)], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc, json.loads(proc.stdout), out
@@ -91,8 +91,8 @@ def test_spread() -> None:
 
 
 def test_sim_falls_back_to_the_closed_loop(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    """Without vsgen.runtime.simulate the bench drives the backends' closed loop itself."""
-    monkeypatch.setitem(sys.modules, "vsgen.runtime.simulate", None)   # import -> ImportError
+    """Without vsgen.runtime.sim.simulation the bench drives the backends' closed loop itself."""
+    monkeypatch.setitem(sys.modules, "vsgen.runtime.sim.simulation", None)   # import -> ImportError
     b = bench.Bench(quick=True, repeat=1, only=["sim"], tmp=tmp_path)
     b.sim()
     assert "directly" in b.extra["sim_driver"] and "1e-6" in b.extra["sim_driver"]

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from vsgen.runtime.camera import A_bar, is_rotation, mbar, project, rotation, rotx, roty, rotz
+from vsgen.runtime.model.camera import A_bar, is_rotation, mbar, project, rotation, rotx, roty, rotz
 
 
 def random_rotation(rng):

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from vsgen.runtime.camera import is_rotation
-from vsgen.runtime.kinematics import DH, PUMA560, ROBOTS, fkine, jacob0, link_transform
+from vsgen.runtime.model.camera import is_rotation
+from vsgen.runtime.model.kinematics import DH, PUMA560, ROBOTS, fkine, jacob0, link_transform
 
 joint_vectors = st.lists(st.floats(-np.pi, np.pi, allow_nan=False), min_size=6, max_size=6)
 

@@ -5,7 +5,8 @@ import sys
 
 CODE = """
 import sys
-from vsgen.runtime import scenario, simulate
+from vsgen.runtime import scenario
+from vsgen.runtime.sim import simulation as simulate
 from vsgen.runtime.backends import load_backend
 s = scenario.with_overrides(scenario.load("S1"), {"integrator.T": 0.01})
 for b in ("c", "casadi", "numpy"):

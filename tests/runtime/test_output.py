@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vsgen.runtime import output
-from vsgen.runtime.output import PARTIAL_MARKER, TMP_PREFIX, OutputError, RunFolder, default_out_dir
+from vsgen.runtime.io import output
+from vsgen.runtime.io.output import PARTIAL_MARKER, TMP_PREFIX, OutputError, RunFolder, default_out_dir
 
 
 def _strict_json(p: Path) -> object:

@@ -9,8 +9,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from vsgen.runtime import plots
-from vsgen.runtime.plots import (MAX_POINTS, compare_figure, image_plane_axes, rms_pixel_error,
+from vsgen.runtime.io import plots
+from vsgen.runtime.io.plots import (MAX_POINTS, compare_figure, image_plane_axes, rms_pixel_error,
                                  write_figures)
 
 N = 4

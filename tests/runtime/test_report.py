@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from vsgen.runtime.report import SECTIONS, report_main  # noqa: E402
+from vsgen.studies.report import SECTIONS, report_main  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from vsgen.runtime import scenario as sc
-from vsgen.runtime.camera import project, rotation, rotx, roty, rotz
-from vsgen.runtime.kinematics import PUMA560, fkine
+from vsgen.runtime.model.camera import project, rotation, rotx, roty, rotz
+from vsgen.runtime.model.kinematics import PUMA560, fkine
 from vsgen.runtime.scenario import ScenarioError
 
 DEG = np.pi / 180
@@ -102,7 +102,7 @@ def test_s2_camera_rederives_from_construction():
 
 
 def test_runtime_modules_do_not_import_symbolic_packages():
-    code = ("import sys, vsgen.runtime.scenario, vsgen.runtime.camera, vsgen.runtime.kinematics;"
+    code = ("import sys, vsgen.runtime.scenario, vsgen.runtime.model.camera, vsgen.runtime.model.kinematics;"
             "print(sorted(m for m in ('sympy', 'casadi', 'symengine') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -15,15 +15,16 @@ import tomllib
 import numpy as np
 import pytest
 
-from vsgen.runtime import monitors, simulate_cli
+from vsgen.runtime.sim import monitors
+from vsgen.runtime.io import simulate_cli
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends import load_backend
-from vsgen.runtime.monitors import HealthMonitor, Thresholds, final_status
-from vsgen.runtime.output import PARTIAL_MARKER
+from vsgen.runtime.sim.monitors import HealthMonitor, Thresholds, final_status
+from vsgen.runtime.io.output import PARTIAL_MARKER
 from vsgen.runtime.scenario import ScenarioError
-from vsgen.runtime.simulate import (TRAJECTORY_KEYS, Simulation, auto_alpha, group_gamma0,
+from vsgen.runtime.sim.simulation import (TRAJECTORY_KEYS, Simulation, auto_alpha, group_gamma0,
                                     rms_per_point, saturate, simulate)
-from vsgen.runtime.simulate_cli import load_source, parse_set, scenario_main, simulate_main
+from vsgen.runtime.io.simulate_cli import load_source, parse_set, scenario_main, simulate_main
 
 SHORT = 0.2
 FIGURES = {"image_plane.png", "errors.png", "depths.png", "joint_rates.png", "lyapunov.png"}
@@ -578,21 +579,21 @@ def test_parse_set_values():
 
 
 def test_vsgen_entry_point_help_and_exit_codes():
-    out = subprocess.run([sys.executable, "-m", "vsgen.runtime.cli", "simulate", "--help"],
+    out = subprocess.run([sys.executable, "-m", "vsgen.cli", "simulate", "--help"],
                          capture_output=True, text=True)
     assert out.returncode == 0 and "--backend" in out.stdout and "--set" in out.stdout
-    out = subprocess.run([sys.executable, "-m", "vsgen.runtime.cli", "simulate", "S1", "--set",
+    out = subprocess.run([sys.executable, "-m", "vsgen.cli", "simulate", "S1", "--set",
                           "controller.k=-1"], capture_output=True, text=True)
     assert out.returncode == 2 and "controller.k" in out.stderr
 
 
 def test_simulator_does_not_import_symbolic_packages():
-    code = ("import sys, vsgen.runtime.simulate, vsgen.runtime.simulate_cli, "
-            "vsgen.runtime.monitors;"
+    code = ("import sys, vsgen.runtime.sim.simulation, vsgen.runtime.io.simulate_cli, "
+            "vsgen.runtime.sim.monitors;"
             "from vsgen.runtime import scenario as sc;"
             "s = sc.with_overrides(sc.load('S1'), {'integrator.T': 0.005});"
-            "vsgen.runtime.simulate.simulate(s, 'c');"
-            "vsgen.runtime.simulate.simulate(s, 'c', controller='ibvs_true');"
+            "vsgen.runtime.sim.simulation.simulate(s, 'c');"
+            "vsgen.runtime.sim.simulation.simulate(s, 'c', controller='ibvs_true');"
             "print(sorted(m for m in ('sympy', 'symengine', 'casadi') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
@@ -633,7 +634,7 @@ def test_real_sigint_leaves_a_marked_partial_folder(tmp_path):
     import signal
     import time
     out = tmp_path / "sig"
-    proc = subprocess.Popen([sys.executable, "-m", "vsgen.runtime.cli", "simulate", "S1",
+    proc = subprocess.Popen([sys.executable, "-m", "vsgen.cli", "simulate", "S1",
                              "--T", "60", "--out", str(out), "--no-figures", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     part = tmp_path / "sig.partial"

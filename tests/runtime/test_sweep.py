@@ -16,11 +16,11 @@ import pytest
 pytest.importorskip("distributed")
 from distributed import LocalCluster  # noqa: E402
 
-from vsgen.runtime import sweep_run  # noqa: E402
-from vsgen.runtime.sweep import sweep_main  # noqa: E402
-from vsgen.runtime.sweep_figures import FIGURES, wilson  # noqa: E402
-from vsgen.runtime.sweep_run import Journal, run_one  # noqa: E402
-from vsgen.runtime.sweep_spec import (SweepError, build_campaign, load_sweep_file,  # noqa: E402
+from vsgen.studies import sweep_run  # noqa: E402
+from vsgen.studies.sweep import sweep_main  # noqa: E402
+from vsgen.studies.sweep_figures import FIGURES, wilson  # noqa: E402
+from vsgen.studies.sweep_run import Journal, run_one  # noqa: E402
+from vsgen.studies.sweep_spec import (SweepError, build_campaign, load_sweep_file,  # noqa: E402
                                       parse_dist, row_seed)
 
 BASE = ["S1", "--T", "0.3", "--seed", "1", "--no-progress"]
@@ -125,7 +125,7 @@ def test_torn_last_line_is_ignored_on_resume(cluster, tmp_path):
 
 def test_killed_campaign_continues_where_it_stopped(cluster, tmp_path):
     out = tmp_path / "k"
-    cmd = [sys.executable, "-m", "vsgen.runtime.cli", "sweep", "S1", "--T", "1.0", "--seed", "3",
+    cmd = [sys.executable, "-m", "vsgen.cli", "sweep", "S1", "--T", "1.0", "--seed", "3",
            "--runs", "8", "--workers", "1", "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)

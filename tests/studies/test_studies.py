@@ -21,7 +21,7 @@ def test_sympy_reference_proves_every_identity():
 @pytest.mark.parametrize("name, min_rate", [("S1", 0.9), ("S2", 0.8)])
 def test_monte_carlo_success_rate(tmp_path, name, min_rate):
     out = tmp_path / name
-    proc = subprocess.run([sys.executable, "-m", "vsgen.runtime.cli", "sweep", name, "--runs", "40",
+    proc = subprocess.run([sys.executable, "-m", "vsgen.cli", "sweep", name, "--runs", "40",
                            "--seed", "11", "--out", str(out)], capture_output=True, text=True,
                           timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]

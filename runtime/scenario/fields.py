@@ -9,7 +9,8 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .camera import is_rotation
+from vsgen.errors import FieldError
+from vsgen.runtime.model.camera import is_rotation
 
 ROT_TOL = 1e-6
 
@@ -47,13 +48,10 @@ _CONTROLLER_DEFAULTS: dict[str, Any] = dict(
 _INTEGRATOR_DEFAULTS: dict[str, Any] = dict(method="rk4", dt=1e-3, T=10.0)
 
 
-class ScenarioError(ValueError):
+class ScenarioError(FieldError):
     """Invalid scenario; ``field`` is the dotted name of the offending input field."""
 
-    def __init__(self, field: str, message: str) -> None:
-        self.field = field
-        self.detail = message
-        super().__init__(f"scenario field '{field}': {message}")
+    kind = "scenario field"
 
 
 # ---------------------------------------------------------------- typed field readers

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from . import scenario as sc
-from . import simulate as _sim
-from .output import atomic_target, to_jsonable
+from vsgen.runtime import scenario as sc
+from vsgen.runtime.sim import simulation as _sim
+from vsgen.runtime.io.output import atomic_target, to_jsonable
 
 __all__ = ["run_one", "RESULT_COLUMNS", "Journal", "table_columns", "write_tables",
            "have_parquet", "SUCCESS"]
@@ -63,7 +63,7 @@ def _backend(configuration: str, name: str) -> Any:
         cache = _local.backends = {}
     key = (configuration, name)
     if key not in cache:
-        from .backends import load_backend  # noqa: PLC0415
+        from vsgen.runtime.backends import load_backend  # noqa: PLC0415
         cache[key] = load_backend(configuration, backend=name)
     return cache[key]
 

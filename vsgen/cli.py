@@ -1,23 +1,26 @@
 """The ``vsgen`` command. Subcommands dispatch lazily, so that the simulator never imports
-the symbolic engine: only ``derive`` and ``verify`` load ``vsgen.derive``."""
+the symbolic engine: only ``derive`` and ``verify`` load ``vsgen.derive``. Exit codes: 0 done,
+1 a failure (backend, derivation, verification), 2 bad input or usage, 130 interrupted."""
 from __future__ import annotations
 
 import os
 import sys
 
+from vsgen.errors import VsgenError
+
 COMMANDS = {
     "derive": ("vsgen.derive.cli", "derive_main", "derive and write generated/ (--check: compare)"),
     "verify": ("vsgen.derive.cli", "verify_main", "prove and check every identity of the paper"),
-    "simulate": ("vsgen.runtime.simulate_cli", "simulate_main", "run a scenario in closed loop"),
-    "scenario": ("vsgen.runtime.simulate_cli", "scenario_main", "print a built-in scenario as TOML"),
-    "bench": ("vsgen.runtime.bench", "bench_main", "measure every performance figure"),
-    "sweep": ("vsgen.runtime.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
-    "report": ("vsgen.runtime.report", "report_main", "reproduction report of the paper's claims"),
+    "simulate": ("vsgen.runtime.io.simulate_cli", "simulate_main", "run a scenario in closed loop"),
+    "scenario": ("vsgen.runtime.io.simulate_cli", "scenario_main", "print a built-in scenario as TOML"),
+    "bench": ("vsgen.studies.bench", "bench_main", "measure every performance figure"),
+    "sweep": ("vsgen.studies.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
+    "report": ("vsgen.studies.report", "report_main", "reproduction report of the paper's claims"),
 }
 
 
 def usage() -> str:
-    lines = ["usage: vsgen <command> [options]", "", "commands:"]
+    lines = ["usage: vsgen [--version] <command> [options]", "", "commands:"]
     lines += [f"  {name:<10} {help_}" for name, (_, _, help_) in COMMANDS.items()]
     lines += ["", "vsgen <command> --help for the options of a command"]
     return "\n".join(lines)
@@ -32,6 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())
         return 0
+    if argv[0] in ("-V", "--version"):
+        from vsgen import __version__
+        print(f"vsgen {__version__}")
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         print(f"vsgen: unknown command '{name}'\n\n{usage()}", file=sys.stderr)
@@ -40,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     module, func, _ = COMMANDS[name]
     try:
         return int(getattr(importlib.import_module(module), func)(rest) or 0)
+    except VsgenError as e:  # a command that did not report it itself: one line, its exit code
+        print(f"vsgen {name}: {e}", file=sys.stderr)
+        return e.exit_code
     except KeyboardInterrupt:
         print("vsgen: interrupted", file=sys.stderr)
         return 130

@@ -2,11 +2,11 @@
 
 ``vsgen report [--out report/] [--quick]`` measures everything live (nothing is pasted in) and
 writes ``report.md`` with its figures (``figures/``, ``montecarlo/``) through an atomic
-:class:`~vsgen.runtime.output.RunFolder`. Sections (:data:`SECTIONS`): the errata and identity
+:class:`~vsgen.runtime.io.output.RunFolder`. Sections (:data:`SECTIONS`): the errata and identity
 verification tables (``vsgen.derive.verify.run()``, imported lazily: the only use of the
 derivation side), S1 and S2 adaptive law against the baselines, Theorem 1 claim by claim
-(:mod:`vsgen.runtime.report_theory`), identifiability of Θ, a Monte Carlo summary (the sweep
-code) and the benchmark table (``vsgen.runtime.bench.run``). ``--quick`` shortens every
+(:mod:`vsgen.studies.report_theory`), identifiability of Θ, a Monte Carlo summary (the sweep
+code) and the benchmark table (``vsgen.studies.bench.run``). ``--quick`` shortens every
 horizon (a smoke test; its numbers are not the paper's).
 """
 from __future__ import annotations
@@ -26,10 +26,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import report_theory as rt
-from . import scenario as sc
-from .output import OutputError, RunFolder
-from .report_md import identifiability_rows, num, table, theorem_section
+from vsgen.studies import report_theory as rt
+from vsgen.runtime import scenario as sc
+from vsgen.runtime.io.output import OutputError, RunFolder
+from vsgen.studies.report_md import identifiability_rows, num, table, theorem_section
 
 __all__ = ["report_main", "SECTIONS", "Settings"]
 
@@ -84,7 +84,7 @@ class Report:
 
     def backend(self, configuration: str) -> Any:
         if configuration not in self.backends:
-            from .backends import load_backend  # noqa: PLC0415
+            from vsgen.runtime.backends import load_backend  # noqa: PLC0415
             self.backends[configuration] = load_backend(configuration, backend="c")
         return self.backends[configuration]
 
@@ -137,8 +137,8 @@ class Report:
 
     # ------------------------------------------------------------ 3
     def baselines(self) -> str:
-        from .plots import compare_figure  # noqa: PLC0415
-        from .simulate import simulate  # noqa: PLC0415
+        from vsgen.runtime.io.plots import compare_figure  # noqa: PLC0415
+        from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
         out = []
         for name in ("S1", "S2"):
             s = self.scenario(name)
@@ -175,7 +175,7 @@ class Report:
         s = self.scenario("S1")
         be = self.backend(s.configuration)
         if r is None:
-            from .simulate import simulate  # noqa: PLC0415
+            from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
             r = simulate(s, backend=be)
         tr, theta = r.trajectory, np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
         modes = rt.modes(be, s, tr, theta)
@@ -233,8 +233,8 @@ class Report:
 
     # ------------------------------------------------------------ 6
     def monte_carlo(self) -> str:
-        from .sweep import run_campaign  # noqa: PLC0415
-        from .sweep_spec import build_campaign  # noqa: PLC0415
+        from vsgen.studies.sweep import run_campaign  # noqa: PLC0415
+        from vsgen.studies.sweep_spec import build_campaign  # noqa: PLC0415
         c = build_campaign("S1", self.cfg.mc_runs, seed=1, T=self.cfg.mc_T)
         res = run_campaign(c, self.rf.path("montecarlo"), scheduler=self.scheduler,
                            workers=self.workers, progress=self.progress)
@@ -267,11 +267,11 @@ class Report:
     # ------------------------------------------------------------ 7
     def benchmark(self) -> str:
         import importlib.util  # noqa: PLC0415
-        if importlib.util.find_spec("vsgen.runtime.bench") is None:
-            return "Skipped: `vsgen.runtime.bench` does not exist in this installation."
-        from . import bench  # noqa: PLC0415
+        if importlib.util.find_spec("vsgen.studies.bench") is None:
+            return "Skipped: `vsgen.studies.bench` does not exist in this installation."
+        from vsgen.studies import bench  # noqa: PLC0415
         if not callable(getattr(bench, "run", None)):
-            return "Skipped: `vsgen.runtime.bench` exposes no `run()` returning the figures."
+            return "Skipped: `vsgen.studies.bench` exposes no `run()` returning the figures."
         only = ["step", "sim"] if self.cfg.quick else ["derive", "compile", "step", "sim"]
         res = bench.run(quick=True, only=only)
         tg = res.get("targets", {})
@@ -282,7 +282,7 @@ class Report:
         ratios = [(k, num(v, ".4g")) for k, v in res.get("ratios", {}).items()]
         mach = ", ".join(f"{k}: {v}" for k, v in res.get("machine", {}).items())
         notes = "".join(f"\n- {n}" for n in res.get("notes", []))
-        return (f"`vsgen.runtime.bench.run(quick=True, only={only})`: quick settings (few "
+        return (f"`vsgen.studies.bench.run(quick=True, only={only})`: quick settings (few "
                 "repeats, short horizons); `vsgen bench` gives the full figures, and the sweep "
                 "throughput is in section 6.\n\n"
                 + table(("figure", "median", "min", "p75", "n", "unit", "target"), rows)
@@ -292,7 +292,7 @@ class Report:
 
 def _save(fig: Any, path: Path) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
-    from .output import atomic_target  # noqa: PLC0415
+    from vsgen.runtime.io.output import atomic_target  # noqa: PLC0415
     try:
         with atomic_target(path) as fh:
             fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")

@@ -1,14 +1,14 @@
 """``vsgen simulate`` and ``vsgen scenario``.
 
 ``vsgen simulate [SCENARIO] [options]`` runs one scenario in closed loop and writes a run folder
-(atomically, :class:`~vsgen.runtime.output.RunFolder`):
+(atomically, :class:`~vsgen.runtime.io.output.RunFolder`):
 
-* ``trajectory.npz``: the logged arrays (:data:`~vsgen.runtime.simulate.TRAJECTORY_KEYS`);
+* ``trajectory.npz``: the logged arrays (:data:`~vsgen.runtime.sim.simulation.TRAJECTORY_KEYS`);
 * ``summary.json``: status, RMS figures, times to 1/0.5/0.1 px, monitors and events;
 * ``scenario.json``: the fully resolved scenario (``Scenario.to_dict()``, ``controller.law`` the
   controller that ran), plus a ``run`` table (backend, controller, vsgen version) that
   ``vsgen simulate scenario.json`` ignores, so any run can be repeated from its folder alone;
-* the figures of :func:`~vsgen.runtime.plots.write_figures` (unless ``--no-figures``).
+* the figures of :func:`~vsgen.runtime.io.plots.write_figures` (unless ``--no-figures``).
 
 SCENARIO (default S1) is a built-in name (S1, S2), a ``.toml`` input file or a resolved
 ``scenario.json`` of an earlier run. Every input is validated before the run starts (a bad one:
@@ -26,10 +26,11 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
-from . import scenario as sc
-from .output import OutputError, RunFolder, default_out_dir
-from .scenario import LAWS, METHODS, Scenario, ScenarioError
-from .simulate import BACKENDS, SimResult, Simulation
+from vsgen.errors import BackendError
+from vsgen.runtime import scenario as sc
+from vsgen.runtime.io.output import OutputError, RunFolder, default_out_dir
+from vsgen.runtime.scenario import LAWS, METHODS, Scenario, ScenarioError
+from vsgen.runtime.sim.simulation import BACKENDS, SimResult, Simulation
 
 __all__ = ["simulate_main", "scenario_main", "format_summary", "load_source", "write_run",
            "parse_set"]
@@ -173,7 +174,7 @@ def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[st
                   "status": result.status}
     rf.write_json("scenario.json", d)
     if figures and result.trajectory["t"].size:
-        from .plots import write_figures  # noqa: PLC0415 (matplotlib only when drawing)
+        from vsgen.runtime.io.plots import write_figures  # noqa: PLC0415 (matplotlib only when drawing)
         s = result.scenario
         traj = dict(result.trajectory)
         if not any(math.isfinite(v) for v in traj["V"].tolist()):
@@ -216,12 +217,9 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     except (ScenarioError, OutputError) as e:
         err.write(f"vsgen simulate: {e}\n")
         return 2
-    except Exception as e:  # noqa: BLE001 (backend load/compile failures)
-        name = type(e).__name__
-        if name == "BackendError":
-            err.write(f"vsgen simulate: backend {args.backend!r}: {e}\n")
-            return 1
-        raise
+    except BackendError as e:
+        err.write(f"vsgen simulate: backend {args.backend!r}: {e}\n")
+        return e.exit_code
     progress = not args.quiet and bool(getattr(sys.stderr, "isatty", lambda: False)())
     try:
         with rf:

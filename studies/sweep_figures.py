@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .output import atomic_target  # noqa: E402
+from vsgen.runtime.io.output import atomic_target  # noqa: E402
 
 __all__ = ["wilson", "statistics", "write_figures", "FIGURES"]
 

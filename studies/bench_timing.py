@@ -124,7 +124,7 @@ class TimingProgram:
     """The C timing loop, built against one compiled library of the generated sources."""
 
     def __init__(self, folder: Path, prefix: str, library: Path, build: Path, name: str):
-        from .backends.compile import compiler
+        from vsgen.runtime.backends.compile import compiler
         cc = compiler()
         src = build / "vsgen_bench_timing.c"
         src.write_text(TIMING_C.replace("@P@", prefix))

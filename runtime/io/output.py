@@ -25,6 +25,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from vsgen.errors import OutputError
+
 __all__ = ["OutputError", "RunFolder", "default_out_dir", "atomic_target", "to_jsonable",
            "PARTIAL_MARKER", "TMP_PREFIX"]
 
@@ -32,13 +34,6 @@ PARTIAL_MARKER = "PARTIAL"
 TMP_PREFIX = ".tmp-"
 
 
-class OutputError(ValueError):
-    """A run folder cannot be created or written; the message names the path and the problem."""
-
-    def __init__(self, path: os.PathLike[str] | str, problem: str) -> None:
-        self.path = Path(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 def _taken(p: Path) -> bool:

@@ -25,11 +25,11 @@ Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
   a backend's public API: control + predict + saturation + regressors + numpy
   ``closed_loop.update_terms``. Ratios ``casadi_over_c``, ``numpy_over_c`` (over ``c_step_us``).
 * ``sim_c_s``, ``sim_casadi_s``, ``sim_numpy_s``: S1 for 10 s at 1 kHz, RK4, full adaptation
-  (``vsgen.runtime.simulate``; backend loaded beforehand). Slow routes run a shorter horizon and
+  (``vsgen.runtime.sim.simulation``; backend loaded beforehand). Slow routes run a shorter horizon and
   are extrapolated linearly in the number of steps (setup + run × T/horizon): ``sim_extrapolated``
   says which and by how much. Ratios ``sim_casadi_over_c``, ``sim_numpy_over_c``.
 * ``sweep_runs_per_min``: throughput of ``vsgen sweep S1 --runs 8`` (its summary.json, local
-  cluster start included), when ``vsgen.runtime.sweep`` exists; ``sweep_run_s`` one run inside a
+  cluster start included), when ``vsgen.studies.sweep`` exists; ``sweep_run_s`` one run inside a
   worker; ``extra.sweep_projected_200_runs_s`` projects the issue's 200-run campaign from them.
 """
 from __future__ import annotations
@@ -54,7 +54,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from .bench_timing import TimingProgram
+from vsgen.studies.bench_timing import TimingProgram
 
 SECTIONS = ("derive", "compile", "step", "sim", "sweep")
 CONFIG = "camera_in_hand"
@@ -184,7 +184,7 @@ def machine(cc: str | None) -> dict[str, Any]:
             info["compiler"] = f"{cc}: {exc}"
     else:
         info["compiler"] = "none found"
-    from .backends.compile import CFLAGS
+    from vsgen.runtime.backends.compile import CFLAGS
     info["flags_default"] = " ".join(CFLAGS)
     info["flags_O2"] = " ".join(O2_FLAGS)
     with contextlib.suppress(OSError, AttributeError):
@@ -250,14 +250,14 @@ class Bench:
 
     # -- compile ----------------------------------------------------------------------------
     def _sources(self):
-        from .backends import load_manifest
+        from vsgen.runtime.backends import load_manifest
         man = load_manifest()
         spec = man.config(CONFIG)
         folder = man.root / CONFIG
         return [folder / s for s in spec["c_sources"]], folder, spec["c_prefix"]
 
     def compile(self) -> None:
-        from .backends.compile import CFLAGS, library
+        from vsgen.runtime.backends.compile import CFLAGS, library
         sources, folder, prefix = self._sources()
         o2, default = [], []
         for r in range(self.repeat):
@@ -279,11 +279,11 @@ class Bench:
     # -- controller step ----------------------------------------------------------------------
     def _s1_state(self, be) -> dict[str, Any]:
         """A representative S1 state (0.2 s into the run, Γ dense) and the step's inputs."""
-        from . import scenario as sc
+        from vsgen.runtime import scenario as sc
         s = sc.load(SCENARIO)
         ctl = s.controller
         try:
-            from .simulate import Simulation
+            from vsgen.runtime.sim.simulation import Simulation
             sim = Simulation(s, backend=be)
             th0, G0, alpha = sim.theta_hat0, np.diag(sim.gamma0_diag), float(sim.alpha)
             rule = f"Γ(0) by the scenario's rule ({ctl.gamma0}), α = {alpha:g} (Simulation)"
@@ -291,7 +291,7 @@ class Bench:
             th0 = be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat)
             G0 = 1e-6 * np.eye(be.p)
             alpha = float(ctl.alpha) if ctl.alpha != "auto" else 11.0
-            rule = f"Γ(0) = 1e-6·I (vsgen.runtime.simulate not importable: {exc})"
+            rule = f"Γ(0) = 1e-6·I (vsgen.runtime.sim.simulation not importable: {exc})"
         loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, alpha,
                               ctl.epsilon, ctl.u_max)
         state = loop.initial_state(s.q0, th0, G0)
@@ -308,9 +308,9 @@ class Bench:
                 "params": loop.params.copy(), "rule": rule, "scenario": s}
 
     def step(self) -> None:
-        from .backends import load_backend
-        from .backends.base import ClosedLoopState
-        from .backends.closed_loop import update_terms
+        from vsgen.runtime.backends import load_backend
+        from vsgen.runtime.backends.base import ClosedLoopState
+        from vsgen.runtime.backends.closed_loop import update_terms
         _log("step: loading the C backend (compiles into the user cache if needed)")
         t0 = time.perf_counter()
         be = load_backend(CONFIG, "c")
@@ -431,13 +431,13 @@ class Bench:
 
     # -- simulation ---------------------------------------------------------------------------
     def sim(self) -> None:
-        from . import scenario as sc
-        from .backends import load_backend
+        from vsgen.runtime import scenario as sc
+        from vsgen.runtime.backends import load_backend
         s = sc.load(SCENARIO)
         T = float(s.integrator.T)
         try:
-            from .simulate import Simulation
-            driver = "vsgen.runtime.simulate.Simulation(...).run(), backend loaded beforehand"
+            from vsgen.runtime.sim.simulation import Simulation
+            driver = "vsgen.runtime.sim.simulation.Simulation(...).run(), backend loaded beforehand"
         except ImportError as exc:
             Simulation = None  # noqa: N806
             driver = f"closed loop driven directly (simulate not importable: {exc}); Γ(0) = 1e-6·I"
@@ -503,16 +503,16 @@ class Bench:
 
     # -- sweep --------------------------------------------------------------------------------
     def sweep(self) -> None:
-        if importlib.util.find_spec("vsgen.runtime.sweep") is None:
-            self.extra["sweep"] = "skipped: vsgen.runtime.sweep does not exist yet"
-            self.notes.append("sweep_runs_per_min: skipped (vsgen.runtime.sweep does not exist yet)")
+        if importlib.util.find_spec("vsgen.studies.sweep") is None:
+            self.extra["sweep"] = "skipped: vsgen.studies.sweep does not exist yet"
+            self.notes.append("sweep_runs_per_min: skipped (vsgen.studies.sweep does not exist yet)")
             return
         runs = 2 if self.quick else 8
         campaign, command, per_run, workers = [], [], [], None
         for r in range(self.repeat):
             with tempfile.TemporaryDirectory(prefix="vsgen-bench-sweep-", dir=self.tmp) as d:
                 folder = Path(d) / "sweep"
-                base = [sys.executable, "-m", "vsgen.runtime.cli", "sweep", SCENARIO,
+                base = [sys.executable, "-m", "vsgen.cli", "sweep", SCENARIO,
                         "--runs", str(runs), "--seed", "1"] + (["--T", "1"] if self.quick else [])
                 _log(f"sweep {r + 1}/{self.repeat}: {runs} runs of S1")
                 t0 = time.perf_counter()
@@ -613,7 +613,7 @@ def table(result: dict[str, Any]) -> str:
 def run(quick: bool = False, repeat: int | None = None, only: list[str] | None = None) -> dict:
     """Run the chosen sections; the result as one JSON-serialisable dict."""
     only = list(only or SECTIONS)
-    from .backends.compile import compiler
+    from vsgen.runtime.backends.compile import compiler
     try:
         cc = compiler()
     except Exception:  # noqa: BLE001

@@ -2,7 +2,7 @@
 
 :func:`simulate` runs one scenario with one controller and returns a :class:`SimResult`: the
 logged trajectory (numpy arrays, one row a sample at t = 0, dt, 2 dt, ...), a summary dict and
-the list of monitor events (:mod:`vsgen.runtime.monitors`). The work is split so that a caller
+the list of monitor events (:mod:`vsgen.runtime.sim.monitors`). The work is split so that a caller
 can validate everything before anything runs: ``Simulation(...)`` loads the backend and builds
 the initial condition (raising :class:`~vsgen.runtime.scenario.ScenarioError` on bad input),
 ``Simulation.run()`` integrates.
@@ -44,17 +44,17 @@ import copy
 import math
 import os
 import time
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from . import scenario as sc
-from .monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
-from .metrics import rms_per_point
-from .gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
-from .scenario import LAWS, Scenario, ScenarioError
+from vsgen.runtime import scenario as sc
+from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
+from vsgen.runtime.sim.metrics import rms_per_point
+from vsgen.runtime.sim.gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
+from vsgen.runtime.scenario import LAWS, Scenario, ScenarioError
+from vsgen.runtime.sim.result import SimResult
 
 __all__ = ["simulate", "Simulation", "SimResult", "BACKENDS", "RMS_TIMES", "group_gamma0",
            "auto_alpha", "saturate", "rms_per_point", "TRAJECTORY_KEYS"]
@@ -67,28 +67,6 @@ TRAJECTORY_KEYS = ("t", "q", "u", "p", "e", "p_hat", "z", "z_hat", "theta_hat", 
 
 class _StopEvent(Protocol):
     def is_set(self) -> bool: ...
-
-
-@dataclass
-class SimResult:
-    """One run: trajectory arrays, summary dict (see :func:`simulate`) and monitor events."""
-    trajectory: dict[str, NDArray[Any]]
-    summary: dict[str, Any]
-    events: list[dict[str, Any]]
-    scenario: Scenario
-    law: str
-    backend: str
-    final_state: Any = field(default=None, repr=False)
-
-    @property
-    def status(self) -> str:
-        """Final status (``converged``, ``ok``, ``stalled``, ``diverged``, ...)."""
-        return str(self.summary["status"])
-
-    @property
-    def success(self) -> bool:
-        """True only for ``converged`` and ``ok``."""
-        return self.status in SUCCESS
 
 
 # ---------------------------------------------------------------- small helpers
@@ -135,7 +113,7 @@ class Simulation:
             if backend not in BACKENDS:
                 raise ScenarioError("backend", f"must be one of {', '.join(map(repr, BACKENDS))}, "
                                                f"got {backend!r}")
-            from .backends import load_backend  # noqa: PLC0415 (lazy: compiled on demand)
+            from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (lazy: compiled on demand)
             be = load_backend(s.configuration, backend=backend)
         else:
             be = backend

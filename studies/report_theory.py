@@ -17,7 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .scenario import Scenario
+from vsgen.runtime.scenario import Scenario
 
 __all__ = ["modes", "best_scale_residual", "pe_windows", "identifiability", "lyapunov",
            "decay_time_constant"]

@@ -32,8 +32,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import scenario as sc
-from .scenario import Scenario, ScenarioError
+from vsgen.errors import FieldError
+from vsgen.runtime import scenario as sc
+from vsgen.runtime.scenario import Scenario, ScenarioError
 
 __all__ = ["SweepError", "Dist", "parse_dist", "Campaign", "build_campaign", "row_seed",
            "sample_values", "default_distributions", "load_sweep_file", "SPEC_VERSION"]
@@ -43,13 +44,10 @@ KINDS = ("uniform", "normal", "loguniform", "randint", "choice", "const")
 FILE_KEYS = ("scenario", "runs", "seed", "backend", "T", "vary")
 
 
-class SweepError(ValueError):
+class SweepError(FieldError):
     """Invalid campaign; ``field`` names the offending sweep field, option or file key."""
 
-    def __init__(self, field: str, message: str) -> None:
-        self.field = field
-        self.detail = message
-        super().__init__(f"sweep '{field}': {message}")
+    kind = "sweep"
 
 
 # ---------------------------------------------------------------- distributions

@@ -21,8 +21,8 @@ from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from .metrics import rms_per_point  # noqa: E402
-from .output import atomic_target  # noqa: E402
+from vsgen.runtime.sim.metrics import rms_per_point  # noqa: E402
+from vsgen.runtime.io.output import atomic_target  # noqa: E402
 
 __all__ = ["write_figures", "compare_figure", "image_plane_axes", "rms_pixel_error",
            "decimate_indices", "MAX_POINTS", "DPI"]

@@ -1,6 +1,6 @@
 """Scenario files: loading, validation, resolved form and dotted-name overrides (numpy only).
 
-A scenario is written in the INPUT form (TOML, the shipped ``scenarios/S1.toml`` is a full
+A scenario is written in the INPUT form (TOML, the shipped ``builtin/S1.toml`` is a full
 example) and resolved into a :class:`Scenario` with every matrix explicit. Units: metres,
 radians, pixels; keys ending in ``_deg`` are degrees. Point lists are rows ``[x, y, z]`` (one a
 point) in the files and ``(3, N)`` arrays in :class:`Scenario`.
@@ -8,7 +8,7 @@ point) in the files and ``(3, N)`` arrays in :class:`Scenario`.
 Tables and keys (``*`` = required; alternatives are separated by ``|``):
 
 * top level: ``name*``, ``description`` (default ``""``), ``configuration*``
-  (``"camera_in_hand"`` | ``"fixed_camera"``, see :mod:`vsgen.runtime.camera`).
+  (``"camera_in_hand"`` | ``"fixed_camera"``, see :mod:`vsgen.runtime.model.camera`).
 * ``[robot]`` (default ``name = "puma560"``): ``name`` of a built-in robot | a ``[robot.dh]``
   table with 6-entry lists ``a, d, alpha`` and optional ``offset`` (default zeros); with a dh
   table ``name`` is only a label (default ``"custom"``).
@@ -53,9 +53,9 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
-from .kinematics import DH, ROBOTS, fkine
-from .scenario_fields import (  # noqa: F401  (ScenarioError is part of this module's API)
+from vsgen.runtime.model.camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
+from vsgen.runtime.model.kinematics import DH, ROBOTS, fkine
+from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
     _ALTERNATIVES, _CONTROLLER_DEFAULTS, _INTEGRATOR_DEFAULTS, _KEYS, ROT_TOL, ScenarioError,
     _array, _check_keys, _choice, _is_num, _num, _plain, _points, _pos_int, _ro, _rot, _table,
     _unknown, _vec)
@@ -399,7 +399,7 @@ def builtin_toml(name: str) -> str:
     if key not in BUILTIN:
         raise ScenarioError("file", f"unknown built-in scenario {name!r}; built-in: "
                                     f"{', '.join(BUILTIN)}")
-    return resources.files("vsgen.runtime").joinpath("scenarios", f"{key}.toml").read_text()
+    return resources.files("vsgen.runtime.scenario").joinpath("builtin", f"{key}.toml").read_text()
 
 
 def load(source: str | os.PathLike[str] | Mapping[str, Any], check: bool = True) -> Scenario:

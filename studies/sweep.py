@@ -7,7 +7,7 @@ Everything is checked before any run: the distributions, every sampled row (each
 with ``with_overrides`` and the first invalid one is reported with its field and run index),
 the output folder and the scheduler (connected with a short timeout). Runs go to a
 ``LocalCluster(processes=True, threads_per_worker=1)`` on the local cores, or to an existing
-cluster with ``--scheduler``; each task is :func:`vsgen.runtime.sweep_run.run_one` of one row.
+cluster with ``--scheduler``; each task is :func:`vsgen.studies.sweep_run.run_one` of one row.
 
 The campaign folder holds ``campaign.json`` (the spec), ``results.jsonl`` (the journal, one line
 per finished run, appended as runs complete), and, at the end, ``results.csv`` (and
@@ -30,11 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
-from .output import atomic_target, default_out_dir, to_jsonable
-from .scenario import ScenarioError
-from .sweep_figures import statistics, write_figures
-from .sweep_run import Journal, have_parquet, run_one, write_tables
-from .sweep_spec import Campaign, SweepError, build_campaign, load_sweep_file
+from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
+from vsgen.runtime.scenario import ScenarioError
+from vsgen.studies.sweep_figures import statistics, write_figures
+from vsgen.studies.sweep_run import Journal, have_parquet, run_one, write_tables
+from vsgen.studies.sweep_spec import Campaign, SweepError, build_campaign, load_sweep_file
 
 __all__ = ["sweep_main", "run_campaign", "CampaignResult", "check_folder", "dask_client",
            "CONNECT_TIMEOUT"]
@@ -180,7 +180,7 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
     new = 0
     extra: dict[str, Any] = {"scheduler": scheduler or "local", "workers": workers}
     if todo:
-        from .backends import BackendError, load_backend  # noqa: PLC0415
+        from vsgen.runtime.backends import BackendError, load_backend  # noqa: PLC0415
         try:  # compiled once here, and a missing compiler is an error before any run
             load_backend(campaign.configuration, backend=campaign.backend)
         except BackendError as e:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .scenario import ScenarioError
+from vsgen.runtime.scenario import ScenarioError
 
 
 def saturate(u: NDArray[np.float64], u_max: float) -> tuple[NDArray[np.float64], float]:

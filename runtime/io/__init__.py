@@ -1,0 +1,1 @@
+"""Files in and out: run folders, figures, the simulate/scenario commands."""

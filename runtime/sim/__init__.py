@@ -1,0 +1,1 @@
+"""The closed-loop driver: integrator, monitors, gain rules, the logged trajectory."""

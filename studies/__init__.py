@@ -1,0 +1,1 @@
+"""Studies on top of the runtime: Monte Carlo sweeps, the reproduction report, the benchmark."""
