@@ -1,10 +1,12 @@
-"""Standard-DH forward kinematics and base-frame geometric Jacobian (numpy only).
+"""Forward kinematics and base-frame geometric Jacobian of a serial revolute arm (numpy only).
 
-Conventions (NOTES.md §1): ``R_r`` has the end-effector axes as columns in base coordinates and
-``x_r`` is the end-effector origin in the base frame (Corke's ``fkine``); ``jacob0`` returns the
-6×n geometric Jacobian in the base frame with rows ``[v; ω]``, ``v = dx_r/dt`` and
-``dR_r/dt = S(ω) R_r`` (Corke's ``jacob0``). DH tables are standard (not modified) and carry no
-base or tool transform.
+Conventions: ``R_r`` has the end-effector axes as columns in base coordinates and ``x_r`` is
+the end-effector origin in the base frame (Corke's ``fkine``); ``jacob0`` returns the 6×n
+geometric Jacobian in the base frame with rows ``[v; ω]``, ``v = dx_r/dt`` and
+``dR_r/dt = S(ω) R_r`` (Corke's ``jacob0``). A table is standard DH (link j:
+Rz(θ_j) Tz(d_j) Tx(a_j) Rx(α_j), joint j turning about z of frame j−1) or modified DH (Craig;
+link j: Rx(α_j) Tx(a_j) Rz(θ_j) Tz(d_j), joint j turning about z of frame j), with θ_j = q_j +
+offset_j, and optional ``base`` and ``tool`` transforms: T = base · Π_j link_j · tool.
 """
 from __future__ import annotations
 
@@ -15,6 +17,8 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["DH", "PUMA560", "ROBOTS", "link_transform", "fkine", "fkine_all", "jacob0", "skew"]
 
+_FIELDS = ("a", "d", "alpha", "offset")
+
 
 def _vec(x: ArrayLike, name: str) -> NDArray[np.float64]:
     a = np.array(x, dtype=float).reshape(-1)
@@ -22,14 +26,31 @@ def _vec(x: ArrayLike, name: str) -> NDArray[np.float64]:
     return a
 
 
+def _transform(x: ArrayLike | None, name: str) -> NDArray[np.float64]:
+    T = np.eye(4) if x is None else np.array(x, dtype=float)
+    if T.shape != (4, 4) or not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise ValueError(f"DH.{name} must be a 4×4 homogeneous transform, got {T.tolist()}")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+        raise ValueError(f"DH.{name}: the upper-left 3×3 block must be a rotation matrix")
+    T.setflags(write=False)
+    return T
+
+
 @dataclass(frozen=True)
 class DH:
-    """Standard DH table: link length ``a``, offset ``d``, twist ``alpha``, joint ``offset``."""
+    """A revolute chain: link length ``a``, offset ``d``, twist ``alpha``, joint ``offset`` (one
+    entry per joint), ``modified`` (Craig's convention) and ``base``/``tool`` 4×4 transforms;
+    ``qlim`` (2×n: lower, upper, rad) when the arm has joint limits."""
 
     a: NDArray[np.float64]
     d: NDArray[np.float64]
     alpha: NDArray[np.float64]
     offset: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    modified: bool = False
+    base: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    tool: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    qlim: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         a = _vec(self.a, "a")
@@ -40,20 +61,39 @@ class DH:
             if v.size != n:
                 raise ValueError(f"DH.{name} has {v.size} entries, expected {n} (one per joint)")
             object.__setattr__(self, name, v)
+        object.__setattr__(self, "modified", bool(self.modified))
+        object.__setattr__(self, "base", _transform(self.base, "base"))
+        object.__setattr__(self, "tool", _transform(self.tool, "tool"))
+        if self.qlim is not None:
+            lim = np.array(self.qlim, dtype=float)
+            if lim.shape != (2, n) or np.any(lim[0] >= lim[1]):
+                raise ValueError(f"DH.qlim must be 2×{n} with lower < upper, got {lim.tolist()}")
+            lim.setflags(write=False)
+            object.__setattr__(self, "qlim", lim)
 
     @property
     def n(self) -> int:
         """Number of joints."""
         return int(self.a.size)
 
+    @property
+    def plain(self) -> bool:
+        """Standard DH with no base or tool transform (what the generated kinematics take)."""
+        return not self.modified and np.array_equal(self.base, np.eye(4)) \
+            and np.array_equal(self.tool, np.eye(4))
+
+    def _key(self) -> tuple[object, ...]:
+        arrays = [getattr(self, k) for k in _FIELDS] + [self.base, self.tool]
+        lim = None if self.qlim is None else tuple(self.qlim.ravel().tolist())
+        return tuple(tuple(x.ravel().tolist()) for x in arrays) + (self.modified, lim)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, DH):
             return NotImplemented
-        return all(np.array_equal(getattr(self, k), getattr(other, k))
-                   for k in ("a", "d", "alpha", "offset"))
+        return self._key() == other._key()
 
     def __hash__(self) -> int:
-        return hash(tuple(tuple(getattr(self, k).tolist()) for k in ("a", "d", "alpha", "offset")))
+        return hash(self._key())
 
 
 PUMA560 = DH(
@@ -72,10 +112,19 @@ def skew(w: ArrayLike) -> NDArray[np.float64]:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def link_transform(theta: float, d: float, a: float, alpha: float) -> NDArray[np.float64]:
-    """Standard DH link transform Rz(theta) Tz(d) Tx(a) Rx(alpha) as a 4×4 matrix."""
+def link_transform(theta: float, d: float, a: float, alpha: float,
+                   modified: bool = False) -> NDArray[np.float64]:
+    """DH link transform as a 4×4 matrix: standard Rz(θ) Tz(d) Tx(a) Rx(α), or modified (Craig)
+    Rx(α) Tx(a) Rz(θ) Tz(d)."""
     ct, st = np.cos(theta), np.sin(theta)
     ca, sa = np.cos(alpha), np.sin(alpha)
+    if modified:
+        return np.array([
+            [ct, -st, 0.0, a],
+            [st * ca, ct * ca, -sa, -sa * d],
+            [st * sa, ct * sa, ca, ca * d],
+            [0.0, 0.0, 0.0, 1.0],
+        ])
     return np.array([
         [ct, -st * ca, st * sa, a * ct],
         [st, ct * ca, -ct * sa, a * st],
@@ -92,29 +141,32 @@ def _check_q(q: ArrayLike, dh: DH) -> NDArray[np.float64]:
 
 
 def fkine_all(q: ArrayLike, dh: DH = PUMA560) -> list[NDArray[np.float64]]:
-    """Homogeneous transforms of frames 0..n in the base frame (``[I, T1, T1T2, ...]``)."""
+    """Homogeneous transforms of frames 0..n in the base frame (``[base, base·T1, ...]``; the
+    tool transform is not applied)."""
     qa = _check_q(q, dh)
-    T = np.eye(4)
+    T = np.array(dh.base)
     out = [T]
     for j in range(dh.n):
-        T = T @ link_transform(qa[j] + dh.offset[j], dh.d[j], dh.a[j], dh.alpha[j])
+        T = T @ link_transform(qa[j] + dh.offset[j], dh.d[j], dh.a[j], dh.alpha[j], dh.modified)
         out.append(T)
     return out
 
 
 def fkine(q: ArrayLike, dh: DH = PUMA560) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """End-effector pose ``(R_r (3,3), x_r (3,))`` in the base frame."""
-    T = fkine_all(q, dh)[-1]
+    """End-effector (tool) pose ``(R_r (3,3), x_r (3,))`` in the base frame."""
+    T = fkine_all(q, dh)[-1] @ dh.tool
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
 def jacob0(q: ArrayLike, dh: DH = PUMA560) -> NDArray[np.float64]:
-    """Base-frame geometric Jacobian (6×n), rows ``[v; ω]``, all joints revolute."""
+    """Base-frame geometric Jacobian (6×n) of the tool point, rows ``[v; ω]``, all joints
+    revolute: joint j turns about z of frame j−1 (standard DH) or of frame j (modified)."""
     Ts = fkine_all(q, dh)
-    p_e = Ts[-1][:3, 3]
+    p_e = (Ts[-1] @ dh.tool)[:3, 3]
     J = np.zeros((6, dh.n))
     for j in range(dh.n):
-        z = Ts[j][:3, 2]
-        J[:3, j] = np.cross(z, p_e - Ts[j][:3, 3])
+        Tj = Ts[j + 1] if dh.modified else Ts[j]
+        z = Tj[:3, 2]
+        J[:3, j] = np.cross(z, p_e - Tj[:3, 3])
         J[3:, j] = z
     return J
