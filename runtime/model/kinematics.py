@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["DH", "PUMA560", "ROBOTS", "link_transform", "fkine", "fkine_all", "jacob0", "skew"]
+__all__ = ["DH", "Chain", "PUMA560", "ROBOTS", "chain_of", "link_transform", "fkine", "fkine_all",
+           "jacob0", "skew"]
 
 _FIELDS = ("a", "d", "alpha", "offset")
 
@@ -133,17 +134,79 @@ def link_transform(theta: float, d: float, a: float, alpha: float,
     ])
 
 
-def _check_q(q: ArrayLike, dh: DH) -> NDArray[np.float64]:
+def _rz(theta: float) -> NDArray[np.float64]:
+    c, s_ = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s_, 0.0, 0.0], [s_, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Any serial revolute chain in one form: T(q) = Π_j pre_j · Rz(q_j + offset_j) · post_j,
+    joint j turning about z of the frame reached after pre_j. Standard and modified DH tables,
+    base and tool transforms and URDF joints (origin, axis) all reduce to it."""
+
+    pre: NDArray[np.float64]      # (n, 4, 4)
+    post: NDArray[np.float64]     # (n, 4, 4)
+    offset: NDArray[np.float64]   # (n,)
+    qlim: NDArray[np.float64] | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return int(self.offset.size)
+
+
+def _tz(d: float) -> NDArray[np.float64]:
+    T = np.eye(4)
+    T[2, 3] = d
+    return T
+
+
+def chain_of(dh: DH) -> Chain:
+    """The chain form of a DH table: standard link j = Rz(θ_j) · [Tz(d_j) Tx(a_j) Rx(α_j)],
+    modified link j = [Rx(α_j) Tx(a_j)] · Rz(θ_j) · Tz(d_j); base first, tool last."""
+    n = dh.n
+    pre, post = np.tile(np.eye(4), (n, 1, 1)), np.tile(np.eye(4), (n, 1, 1))
+    for j in range(n):
+        fixed = link_transform(0.0, dh.d[j], dh.a[j], dh.alpha[j], dh.modified)
+        if dh.modified:  # Rx(α) Tx(a) Rz(0) Tz(d) = pre · Tz(d)
+            pre[j] = fixed @ np.linalg.inv(_tz(dh.d[j]))
+            post[j] = _tz(dh.d[j])
+        else:
+            post[j] = fixed
+    pre[0] = dh.base @ pre[0]
+    post[-1] = post[-1] @ dh.tool
+    return Chain(pre=pre, post=post, offset=np.array(dh.offset), qlim=dh.qlim)
+
+
+def _as_chain(arm: DH | Chain) -> Chain:
+    return chain_of(arm) if isinstance(arm, DH) else arm
+
+
+def _check_q(q: ArrayLike, n: int) -> NDArray[np.float64]:
     qa = np.asarray(q, dtype=float).reshape(-1)
-    if qa.size != dh.n:
-        raise ValueError(f"q has {qa.size} entries, the robot has {dh.n} joints")
+    if qa.size != n:
+        raise ValueError(f"q has {qa.size} entries, the robot has {n} joints")
     return qa
 
 
+def _axes_and_tool(q: ArrayLike, arm: DH | Chain) -> tuple[list[NDArray[np.float64]],
+                                                             NDArray[np.float64]]:
+    """The frames in which each joint turns (about their z) and the tool pose, base frame."""
+    c = _as_chain(arm)
+    qa = _check_q(q, c.n)
+    T = np.eye(4)
+    axes = []
+    for j in range(c.n):
+        T = T @ c.pre[j]
+        axes.append(T)
+        T = T @ _rz(qa[j] + c.offset[j]) @ c.post[j]
+    return axes, T
+
+
 def fkine_all(q: ArrayLike, dh: DH = PUMA560) -> list[NDArray[np.float64]]:
-    """Homogeneous transforms of frames 0..n in the base frame (``[base, base·T1, ...]``; the
-    tool transform is not applied)."""
-    qa = _check_q(q, dh)
+    """DH frames 0..n in the base frame (``[base, base·T1, ...]``; the tool is not applied)."""
+    qa = _check_q(q, dh.n)
     T = np.array(dh.base)
     out = [T]
     for j in range(dh.n):
@@ -152,20 +215,20 @@ def fkine_all(q: ArrayLike, dh: DH = PUMA560) -> list[NDArray[np.float64]]:
     return out
 
 
-def fkine(q: ArrayLike, dh: DH = PUMA560) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def fkine(q: ArrayLike, dh: DH | Chain = PUMA560) -> tuple[NDArray[np.float64],
+                                                          NDArray[np.float64]]:
     """End-effector (tool) pose ``(R_r (3,3), x_r (3,))`` in the base frame."""
-    T = fkine_all(q, dh)[-1] @ dh.tool
+    T = _axes_and_tool(q, dh)[1]
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
-def jacob0(q: ArrayLike, dh: DH = PUMA560) -> NDArray[np.float64]:
+def jacob0(q: ArrayLike, dh: DH | Chain = PUMA560) -> NDArray[np.float64]:
     """Base-frame geometric Jacobian (6×n) of the tool point, rows ``[v; ω]``, all joints
-    revolute: joint j turns about z of frame j−1 (standard DH) or of frame j (modified)."""
-    Ts = fkine_all(q, dh)
-    p_e = (Ts[-1] @ dh.tool)[:3, 3]
-    J = np.zeros((6, dh.n))
-    for j in range(dh.n):
-        Tj = Ts[j + 1] if dh.modified else Ts[j]
+    revolute, each turning about the z axis of its frame (:class:`Chain`)."""
+    axes, T = _axes_and_tool(q, dh)
+    p_e = T[:3, 3]
+    J = np.zeros((6, len(axes)))
+    for j, Tj in enumerate(axes):
         z = Tj[:3, 2]
         J[:3, j] = np.cross(z, p_e - Tj[:3, 3])
         J[3:, j] = z

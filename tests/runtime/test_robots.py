@@ -79,3 +79,60 @@ def test_bad_tables_are_refused():
         DH(a=[0.0], d=[0.0], alpha=[0.0], base=np.ones((4, 4)))
     with pytest.raises(ValueError, match="DH.qlim"):
         DH(a=[0.0], d=[0.0], alpha=[0.0], qlim=[[1.0], [0.0]])
+
+
+def test_chain_form_equals_the_dh_frames():
+    from vsgen.runtime.model.kinematics import fkine_all
+    for arm in ARMS.values():
+        q = RNG.normal(size=arm.n)
+        R, x = fkine(q, arm)
+        T = fkine_all(q, arm)[-1] @ arm.tool
+        assert np.allclose(R, T[:3, :3], atol=1e-13) and np.allclose(x, T[:3, 3], atol=1e-13)
+
+
+def test_urdf_chain_agrees_with_the_same_arm_as_dh():
+    pytest.importorskip("yourdfpy")
+    from pathlib import Path
+
+    from vsgen.runtime.model.urdf import chain_from_urdf
+    chain = chain_from_urdf(Path(__file__).parent / "data" / "puma560.urdf", "link0", "link7")
+    puma = ARMS["puma560"]
+    assert chain.n == 6 and np.allclose(chain.qlim, [[-3.0] * 6, [3.0] * 6])
+    for _ in range(10):
+        q = RNG.uniform(-3, 3, 6)
+        assert np.allclose(fkine(q, chain)[0], fkine(q, puma)[0], atol=1e-12)
+        assert np.allclose(fkine(q, chain)[1], fkine(q, puma)[1], atol=1e-12)
+        assert np.allclose(jacob0(q, chain), jacob0(q, puma), atol=1e-12)
+
+
+def test_urdf_joints_with_any_axis_follow_the_derivative():
+    from vsgen.runtime.model.urdf import chain_from_joints
+    n = 5
+    chain = chain_from_joints(["revolute", "fixed", "revolute", "continuous", "revolute",
+                               "revolute", "fixed"],
+                              [_random_transform() for _ in range(n + 2)],
+                              [RNG.normal(size=3) for _ in range(n + 2)],
+                              [None] * (n + 2), [f"j{i}" for i in range(n + 2)])
+    q, qd, h = RNG.normal(size=n), RNG.normal(size=n), 1e-6
+    (Rp, xp), (Rm, xm) = fkine(q + h * qd, chain), fkine(q - h * qd, chain)
+    J = jacob0(q, chain)
+    assert np.allclose(J[:3] @ qd, (xp - xm) / (2 * h), atol=1e-8)
+    assert np.allclose(skew(J[3:] @ qd) @ fkine(q, chain)[0], (Rp - Rm) / (2 * h), atol=1e-8)
+
+
+def test_urdf_errors_name_the_joint_or_link(tmp_path):
+    pytest.importorskip("yourdfpy")
+    from pathlib import Path
+
+    from vsgen.runtime.model.urdf import URDFError, chain_from_joints, chain_from_urdf
+    fixture = Path(__file__).parent / "data" / "puma560.urdf"
+    with pytest.raises(URDFError, match="tip_link 'nope'"):
+        chain_from_urdf(fixture, "link0", "nope")
+    with pytest.raises(URDFError, match="not below"):
+        chain_from_urdf(fixture, "link3", "link1")
+    with pytest.raises(URDFError, match="'slide' is prismatic"):
+        chain_from_joints(["prismatic"], [np.eye(4)], [[0, 0, 1]], [None], ["slide"])
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot><link></robot>")
+    with pytest.raises(URDFError, match="cannot read"):
+        chain_from_urdf(bad, "a", "b")
