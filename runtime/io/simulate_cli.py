@@ -29,7 +29,8 @@ from typing import Any, Sequence, TextIO
 from vsgen.errors import BackendError
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder, default_out_dir
-from vsgen.runtime.scenario import LAWS, METHODS, Scenario, ScenarioError
+from vsgen.runtime import laws
+from vsgen.runtime.scenario import METHODS, Scenario, ScenarioError
 from vsgen.runtime.sim.simulation import BACKENDS, SimResult, Simulation
 
 __all__ = ["simulate_main", "scenario_main", "format_summary", "load_source", "write_run",
@@ -55,7 +56,7 @@ def _parser() -> _Parser:
                         "run (default: S1)")
     p.add_argument("--backend", choices=BACKENDS, default="c",
                    help="generated code to run on (default: c)")
-    p.add_argument("--controller", choices=LAWS, default=None,
+    p.add_argument("--controller", choices=laws.names(), default=None,
                    help="control law (default: the scenario's controller.law)")
     p.add_argument("--out", default=None,
                    help="output folder (default: a new runs/<scenario>-<date>-<time>)")

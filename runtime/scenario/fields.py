@@ -44,7 +44,7 @@ _ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {
 }
 _CONTROLLER_DEFAULTS: dict[str, Any] = dict(
     law="adaptive", k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
-    u_max=0.0, ibvs_gain=1.0, sign_guard=True)
+    u_max="none", ibvs_gain=1.0, sign_guard=True)
 _INTEGRATOR_DEFAULTS: dict[str, Any] = dict(method="rk4", dt=1e-3, T=10.0)
 
 

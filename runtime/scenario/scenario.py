@@ -25,10 +25,10 @@ Tables and keys (``*`` = required; alternatives are separated by ``|``):
   ``default_rng(seed).uniform(-x_p_noise, x_p_noise, size=(N, 3))`` (rows are points).
 * ``[start]*``: ``q0`` (6). ``[goal]*``: ``q_d`` (6) | ``p_d`` (2N) | both (they must agree to
   1e-6 px); with ``q_d``, ``p_d`` is the true projection at ``q_d``.
-* ``[controller]``: ``law`` ("adaptive" | "ibvs_true" | "ibvs_wrong" | "transpose_frozen",
-  default "adaptive"), ``k`` (1e-4), ``alpha`` (> 0 or "auto", default "auto"), ``epsilon``
+* ``[controller]``: ``law`` (a registered law, :func:`vsgen.runtime.laws.names`: "adaptive" |
+  "ibvs_true" | "ibvs_wrong" | "transpose_frozen", default "adaptive"), ``k`` (1e-4), ``alpha`` (> 0 or "auto", default "auto"), ``epsilon``
   (0.05), ``gamma0`` ("group" or gamma > 0, default "group"), ``gamma0_target`` (0.1),
-  ``u_max`` (>= 0, 0 = no limit, default 0), ``ibvs_gain`` (1.0), ``sign_guard`` (true).
+  ``u_max`` (> 0, or "none" for no limit, the default; 0 is refused), ``ibvs_gain`` (1.0), ``sign_guard`` (true).
 * ``[integrator]``: ``method`` ("rk4" | "euler", default "rk4"), ``dt`` (1e-3), ``T`` (10.0).
 
 The RESOLVED form (:meth:`Scenario.to_dict`, ``.json`` files) stores the truth and the estimate as
@@ -61,13 +61,36 @@ from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is par
     _unknown, _vec)
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
-           "LAWS", "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
+           "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
            "with_overrides", "replace"]
 
 BUILTIN = ("S1", "S2")
-LAWS = ("adaptive", "ibvs_true", "ibvs_wrong", "transpose_frozen")
 METHODS = ("rk4", "euler")
 N_JOINTS = 6
+UNLIMITED = "none"   # controller.u_max: no limit on |u|
+
+
+def __getattr__(name: str) -> Any:
+    """``LAWS``: the registered control laws (looked up when asked: the laws import this module)."""
+    if name == "LAWS":
+        from vsgen.runtime.laws import names  # noqa: PLC0415
+        return names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _law(x: Any) -> str:
+    from vsgen.runtime.laws import names  # noqa: PLC0415 (see __getattr__)
+    return str(_choice(x, "controller.law", names()))
+
+
+def _u_max(x: Any) -> float | None:
+    """A positive limit, or "none" (no limit). 0 is refused: it once meant "no limit"."""
+    if isinstance(x, str) and x == UNLIMITED:
+        return None
+    if _is_num(x) and x == 0:
+        raise ScenarioError("controller.u_max", 'must be a positive number or "none" (no '
+                            'limit), got 0; write u_max = "none" for no limit')
+    return float(_num(x, "controller.u_max", ">0", (UNLIMITED,)))
 # ---------------------------------------------------------------- the resolved scenario
 @dataclass(frozen=True)
 class ControllerSettings:
@@ -78,7 +101,7 @@ class ControllerSettings:
     epsilon: float
     gamma0: float | str
     gamma0_target: float
-    u_max: float
+    u_max: float | None   # None: no limit ("none" in files)
     ibvs_gain: float
     sign_guard: bool
 
@@ -153,11 +176,15 @@ class Scenario:
             "q0": self.q0.tolist(),
             "q_d": None if self.q_d is None else self.q_d.tolist(),
             "p_d": self.p_d.tolist(),
-            "controller": {f.name: getattr(self.controller, f.name)
+            "controller": {f.name: _resolved(getattr(self.controller, f.name))
                            for f in fields(self.controller)},
             "integrator": {f.name: getattr(self.integrator, f.name)
                            for f in fields(self.integrator)},
         }
+
+
+def _resolved(value: Any) -> Any:
+    return UNLIMITED if value is None else value
 
 
 # ---------------------------------------------------------------- input form -> Scenario
@@ -260,12 +287,12 @@ def _settings(d: Mapping[str, Any]) -> tuple[ControllerSettings, IntegratorSetti
     if not isinstance(sg, bool):
         raise ScenarioError(f + "sign_guard", f"must be true or false, got {sg!r}")
     ctl = ControllerSettings(
-        law=_choice(c["law"], f + "law", LAWS), k=_num(c["k"], f + "k", ">0"),
+        law=_law(c["law"]), k=_num(c["k"], f + "k", ">0"),
         alpha=_num(c["alpha"], f + "alpha", ">0", ("auto",)),
         epsilon=_num(c["epsilon"], f + "epsilon", ">0"),
         gamma0=_num(c["gamma0"], f + "gamma0", ">0", ("group",)),
         gamma0_target=_num(c["gamma0_target"], f + "gamma0_target", ">0"),
-        u_max=_num(c["u_max"], f + "u_max", ">=0"),
+        u_max=_u_max(c["u_max"]),
         ibvs_gain=_num(c["ibvs_gain"], f + "ibvs_gain", ">0"), sign_guard=sg)
     i = {**_INTEGRATOR_DEFAULTS, **_table(d, "integrator", required=False)}
     integ = IntegratorSettings(method=_choice(i["method"], "integrator.method", METHODS),
@@ -292,6 +319,7 @@ def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
     dh, robot_name = _robot(d)
     A, R, p, w, h = _camera(d)
     X = _points(_table(d, "points").get("x_p"), "points.x_p")
+    _distinct(X, "points.x_p")
     Ah, Rh, ph, Xh = _estimate(d, A, R, p, X)
     q0 = _joints(_table(d, "start").get("q0"), "start.q0")
     g = _table(d, "goal")
@@ -321,6 +349,17 @@ def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
     if check:
         check_start(s)
     return s
+
+
+def _distinct(X: NDArray[np.float64], field: str) -> None:
+    """Refuse two feature points at the same place (their rows of the interaction matrix are
+    equal, so the point set carries less information than its size says)."""
+    scale = max(float(np.max(np.abs(X))), 1.0)
+    for i in range(X.shape[1]):
+        for j in range(i + 1, X.shape[1]):
+            if float(np.linalg.norm(X[:, i] - X[:, j])) <= 1e-9 * scale:
+                raise ScenarioError(field, f"points {i + 1} and {j + 1} are the same point "
+                                    f"{X[:, i].tolist()}: feature points must be distinct")
 
 
 def _joints(x: Any, field: str) -> NDArray[np.float64]:
@@ -382,6 +421,9 @@ def _resolved_to_input(d: Mapping[str, Any]) -> dict[str, Any]:
     for k in ("controller", "integrator"):
         if k in d:
             out[k] = d[k]
+    ctl = out.get("controller")
+    if isinstance(ctl, Mapping) and _is_num(ctl.get("u_max")) and ctl["u_max"] == 0:
+        out["controller"] = {**ctl, "u_max": UNLIMITED}   # runs written when 0 meant "no limit"
     return out
 
 

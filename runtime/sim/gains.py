@@ -10,9 +10,9 @@ from numpy.typing import NDArray
 from vsgen.runtime.scenario import ScenarioError
 
 
-def saturate(u: NDArray[np.float64], u_max: float) -> tuple[NDArray[np.float64], float]:
-    """Uniform scaling so that |u|∞ ≤ u_max (u_max = 0: no limit); returns (u, factor ≤ 1)."""
-    if u_max <= 0:
+def saturate(u: NDArray[np.float64], u_max: float | None) -> tuple[NDArray[np.float64], float]:
+    """Uniform scaling so that |u|∞ ≤ u_max (None: no limit); returns (u, factor ≤ 1)."""
+    if u_max is None:
         return u, 1.0
     m = float(np.max(np.abs(u)))
     if m > u_max:
