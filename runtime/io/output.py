@@ -1,9 +1,14 @@
 """Crash-safe run folders: everything goes to ``<out>.partial/`` and is renamed to ``<out>`` on success.
 
-Each file is written atomically (temporary file in the same folder, then ``os.replace``), so a
-crash or Ctrl-C leaves only complete files. A run that fails keeps ``<out>.partial/`` with a
-``PARTIAL`` marker; an existing non-empty ``<out>`` is refused unless ``force``, and even then it
-is replaced only once the new run has completed.
+The ``.partial`` folder is created exclusively (``os.mkdir``) and gets its ``PARTIAL`` marker at
+once, so even a ``kill -9`` leaves a marked folder; the marker goes when the finished folder has
+been renamed into place. Each file is written atomically (temporary file in the same folder,
+then ``os.replace``), so a crash or Ctrl-C leaves only complete files. A run that fails keeps
+``<out>.partial/`` with the marker saying why; an existing non-empty ``<out>`` is refused unless
+``force``, and even then it is replaced only once the new run has completed. With
+``unique=True`` a name already taken (by a folder or by a run starting at the same moment)
+moves on to ``<out>-2``, ``<out>-3``, ... Operating-system errors (permission, not a
+directory, no space, read-only) become :class:`OutputError` naming the path and the cause.
 """
 from __future__ import annotations
 
@@ -28,12 +33,25 @@ import numpy as np
 from vsgen.errors import OutputError
 
 __all__ = ["OutputError", "RunFolder", "default_out_dir", "atomic_target", "to_jsonable",
-           "PARTIAL_MARKER", "TMP_PREFIX"]
+           "os_errors", "PARTIAL_MARKER", "TMP_PREFIX"]
 
 PARTIAL_MARKER = "PARTIAL"
 TMP_PREFIX = ".tmp-"
 
 
+
+
+@contextlib.contextmanager
+def os_errors(path: os.PathLike[str] | str) -> Iterator[None]:
+    """Turn an OSError into OutputError(path of the error, its cause in words)."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as e:
+        where = e.filename if e.filename else path
+        cause = os.strerror(e.errno) if e.errno else str(e)
+        raise OutputError(where, cause[:1].lower() + cause[1:]) from e
 
 
 def _taken(p: Path) -> bool:
@@ -133,13 +151,16 @@ class RunFolder:
     contents are moved aside and deleted only after the new run has been put in place.
     """
 
-    def __init__(self, out: os.PathLike[str] | str, force: bool = False) -> None:
+    def __init__(self, out: os.PathLike[str] | str, force: bool = False,
+                 unique: bool = False) -> None:
         out = Path(os.path.abspath(os.fspath(out)))
         if out.name in ("", ".", ".."):
             raise OutputError(out, "not a usable folder name")
         self.final_path: Path = out
         self.partial_path: Path = _partial_of(out)
         self.force = force
+        self.unique = unique and not force
+        self._base = out
         self.completed = False
         self.partial_reason: str | None = None
         self._active = False
@@ -147,7 +168,18 @@ class RunFolder:
         self._check()
 
     def _check(self) -> None:
+        with os_errors(self.final_path):
+            self._check_paths()
+
+    def _check_paths(self) -> None:
         out, part = self.final_path, self.partial_path
+        anc = out.parent
+        while not (anc.exists() or anc.is_symlink()) and anc != anc.parent:
+            anc = anc.parent
+        if not anc.is_dir():
+            raise OutputError(anc, "is not a folder (a file is in the way of the output path)")
+        if self.unique and _taken(out):
+            return  # __enter__ moves on to a free name
         if out.is_symlink() or (out.exists() and not out.is_dir()):
             raise OutputError(out, "exists and is not a folder; refusing to replace it")
         if out.is_dir() and _is_nonempty_dir(out) and not self.force:
@@ -168,15 +200,39 @@ class RunFolder:
         if self._active or self.completed:
             raise OutputError(self.final_path, "a RunFolder can be entered only once")
         self._check()
-        self.final_path.parent.mkdir(parents=True, exist_ok=True)
-        if self.partial_path.exists():
-            self._stale = self._aside(self.partial_path, "stale")
-        try:
-            self.partial_path.mkdir()
-        except FileExistsError:
-            raise OutputError(self.partial_path, "created by another run at the same time") from None
+        with os_errors(self.final_path.parent):
+            self.final_path.parent.mkdir(parents=True, exist_ok=True)
+            if self.partial_path.exists() and not self.unique:
+                self._stale = self._aside(self.partial_path, "stale")
+            self._claim()
         self._active = True
+        try:
+            self._write_marker("the run is in progress (or was killed before it finished)")
+        except BaseException:
+            with contextlib.suppress(OSError):
+                self.partial_path.rmdir()
+            self._active = False
+            raise
         return self
+
+    def _claim(self) -> None:
+        """Create ``.partial`` exclusively; with ``unique``, the next free ``-k`` name."""
+        k = 1
+        while True:
+            try:
+                os.mkdir(self.partial_path)
+            except FileExistsError:
+                if not self.unique:
+                    raise OutputError(self.partial_path, "created by another run at the same "
+                                                         "time") from None
+            else:
+                if not (self.unique and (self.final_path.exists()
+                                         or self.final_path.is_symlink())):
+                    return
+                os.rmdir(self.partial_path)   # the name was finished by another run meanwhile
+            k += 1
+            self.final_path = self._base.with_name(f"{self._base.name}-{k}")
+            self.partial_path = _partial_of(self.final_path)
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> bool:
@@ -187,7 +243,8 @@ class RunFolder:
             return False
         if self.partial_reason is not None:
             return False
-        self._finalize()
+        with os_errors(self.final_path):
+            self._finalize()
         return False
 
     def _aside(self, p: Path, tag: str) -> Path:
@@ -218,6 +275,9 @@ class RunFolder:
                 self._write_marker("could not move the finished run into place", e, e.__traceback__)
             raise
         self.completed = True
+        # after the rename: a crash just before this line leaves a marked (complete) folder
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(out / PARTIAL_MARKER)
         for p in (old, self._stale):
             if p is not None:
                 shutil.rmtree(p, ignore_errors=True)
@@ -251,19 +311,20 @@ class RunFolder:
         if rel.name == PARTIAL_MARKER or rel.name.startswith(TMP_PREFIX):
             raise OutputError(self.partial_path / name, "reserved file name")
         p = self.partial_path / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
+        with os_errors(p.parent):
+            p.parent.mkdir(parents=True, exist_ok=True)
         return p
 
     def _write_bytes(self, name: str, data: bytes) -> Path:
         p = self.partial_path / name
-        with atomic_target(p) as fh:
+        with os_errors(p), atomic_target(p) as fh:
             fh.write(data)
         return p
 
     def write_text(self, name: str, text: str) -> Path:
         """Write UTF-8 text atomically."""
         p = self.path(name)
-        with atomic_target(p) as fh:
+        with os_errors(p), atomic_target(p) as fh:
             fh.write(text.encode("utf-8"))
         return p
 
@@ -274,7 +335,7 @@ class RunFolder:
             text = json.dumps(to_jsonable(obj), sort_keys=True, indent=2, allow_nan=False)
         except (TypeError, ValueError) as e:
             raise OutputError(p, f"cannot be written as JSON: {e}") from e
-        with atomic_target(p) as fh:
+        with os_errors(p), atomic_target(p) as fh:
             fh.write((text + "\n").encode("utf-8"))
         return p
 
@@ -287,6 +348,6 @@ class RunFolder:
         bad = [k for k, v in data.items() if v.dtype == object]
         if bad:
             raise OutputError(p, f"arrays {bad} have dtype object and would need pickle to load")
-        with atomic_target(p) as fh:
+        with os_errors(p), atomic_target(p) as fh:
             np.savez_compressed(fh, **data)
         return p

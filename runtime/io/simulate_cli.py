@@ -14,8 +14,12 @@ SCENARIO (default S1) is a built-in name (S1, S2), a ``.toml`` input file or a r
 ``scenario.json`` of an earlier run. Every input is validated before the run starts (a bad one:
 ``vsgen simulate: <message>`` on stderr, exit 2). Exit codes: 0 the run finished and was
 written (whatever its status: read ``summary.json``), 1 a backend or internal failure, 2 bad
-input, 130 interrupted (Ctrl-C: the loop stops, everything up to then is written and the folder
-is left as ``<out>.partial`` with a ``PARTIAL`` marker).
+input, a log that would not fit memory or disk (``--log-every K`` keeps every K-th sample; the
+monitors still see all), or a file-system error (one line naming the path and the cause),
+130 interrupted by Ctrl-C and 143 by SIGTERM (the loop stops, everything up to then is written
+and the folder is left as ``<out>.partial`` with a ``PARTIAL`` marker). Without ``--out`` the
+folder ``runs/<scenario>-<date>-<time>`` gets a ``-2``, ``-3``, ... suffix if another run took
+the name.
 """
 from __future__ import annotations
 
@@ -26,9 +30,11 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
-from vsgen.errors import BackendError
+from vsgen.errors import BackendError, UsageError
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder, default_out_dir
+from vsgen.runtime.io.signals import sigterm_stops
+from vsgen.runtime.sim.resources import check_fits
 from vsgen.runtime import laws
 from vsgen.runtime.scenario import METHODS, Scenario, ScenarioError
 from vsgen.runtime.sim.simulation import BACKENDS, SimResult, Simulation
@@ -68,6 +74,9 @@ def _parser() -> _Parser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a scenario field by its dotted name, e.g. controller.k=4e-4 "
                         "or start.q0.5=0.8 (VALUE is JSON, else a string); repeatable")
+    p.add_argument("--log-every", type=int, default=1, metavar="K",
+                   help="log every K-th sample (and the last); the monitors and the summary "
+                        "still see every sample (default: 1)")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar, and only a one-line summary")
@@ -209,32 +218,35 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
         scen = load_source(args.scenario)
         if overrides:
             scen = sc.with_overrides(scen, overrides)
+        if args.log_every < 1:
+            raise _UsageError(f"--log-every must be a positive integer, got {args.log_every}")
         folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
-        rf = RunFolder(folder, force=args.force)
-        sim = Simulation(scen, args.backend)
+        rf = RunFolder(folder, force=args.force, unique=not args.out)
+        sim = Simulation(scen, args.backend, log_every=args.log_every)
+        check_fits(sim.log_size(), sim.n_steps, sim.log_every, scen.n_points, sim.theta.size,
+                   folder.parent)
     except _UsageError as e:
         err.write(f"{parser.format_usage()}vsgen simulate: {e}\n")
         return 2
-    except (ScenarioError, OutputError) as e:
+    except (ScenarioError, OutputError, UsageError) as e:
         err.write(f"vsgen simulate: {e}\n")
         return 2
     except BackendError as e:
         err.write(f"vsgen simulate: backend {args.backend!r}: {e}\n")
         return e.exit_code
     progress = not args.quiet and bool(getattr(sys.stderr, "isatty", lambda: False)())
-    try:
-        with rf:
-            result = sim.run(progress=progress)
-            problems = write_run(rf, result, figures=not args.no_figures)
-            if result.status == "interrupted":
-                rf.mark_partial(f"interrupted by the user at t = {result.summary['t_end']:.3f} s "
-                                f"(of {result.summary['T']:g} s); everything up to then is here")
-            elif problems:
-                rf.mark_partial("; ".join(problems))
-    except KeyboardInterrupt:
-        err.write(f"vsgen simulate: interrupted while writing; partial results in "
-                  f"{rf.partial_path}\n")
-        return 130
+    with sigterm_stops() as term:
+        try:
+            result, problems = _run_into(rf, sim, progress, term, figures=not args.no_figures)
+        except KeyboardInterrupt:
+            err.write(f"vsgen simulate: interrupted while writing; partial results in "
+                      f"{rf.partial_path}\n")
+            return 143 if term.received else 130
+        except OutputError as e:
+            kept = f"; what was written is in {rf.partial_path}" if rf.partial_path.is_dir() \
+                else ""
+            err.write(f"vsgen simulate: {e}{kept}\n")
+            return 2
     location = rf.location
     if args.quiet:
         out.write(f"{result.status}: rms {_fmt(result.summary['rms_final'], ' px')} -> "
@@ -243,10 +255,26 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
         out.write(format_summary(result.summary, location) + "\n")
     for pr in problems:
         err.write(f"vsgen simulate: {pr}\n")
-    if result.status == "interrupted":
-        err.write(f"vsgen simulate: interrupted; partial results in {location}\n")
-        return 130
+    if result.status == "interrupted" or term.received:
+        how = "terminated (SIGTERM)" if term.received else "interrupted"
+        err.write(f"vsgen simulate: {how}; partial results in {location}\n")
+        return 143 if term.received else 130
     return 1 if problems else 0
+
+
+def _run_into(rf: RunFolder, sim: Simulation, progress: bool, term: Any,
+              figures: bool) -> tuple[SimResult, list[str]]:
+    """Run ``sim`` and write it into ``rf``; an interrupted run is marked partial."""
+    with rf:
+        result = sim.run(progress=progress, stop_event=term)
+        problems = write_run(rf, result, figures=figures)
+        if result.status == "interrupted":
+            who = "SIGTERM" if term.received else "the user (Ctrl-C)"
+            rf.mark_partial(f"interrupted by {who} at t = {result.summary['t_end']:.3f} s "
+                            f"(of {result.summary['T']:g} s); everything up to then is here")
+        elif problems:
+            rf.mark_partial("; ".join(problems))
+    return result, problems
 
 
 def scenario_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,

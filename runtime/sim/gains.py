@@ -11,8 +11,9 @@ from vsgen.runtime.scenario import ScenarioError
 
 
 def saturate(u: NDArray[np.float64], u_max: float | None) -> tuple[NDArray[np.float64], float]:
-    """Uniform scaling so that |u|∞ ≤ u_max (None: no limit); returns (u, factor ≤ 1)."""
-    if u_max is None:
+    """Uniform scaling so that |u|∞ ≤ u_max (None, or ≤ 0 as in the kernels: no limit);
+    returns (u, factor ≤ 1)."""
+    if u_max is None or u_max <= 0:
         return u, 1.0
     m = float(np.max(np.abs(u)))
     if m > u_max:

@@ -187,7 +187,7 @@ def test_stale_partial_refused_unless_force(tmp_path: Path) -> None:
         RunFolder(out)
     assert (tmp_path / "S1.partial" / "old.txt").read_text() == "old"
     with RunFolder(out, force=True) as rf:
-        assert sorted(p.name for p in rf.partial_path.iterdir()) == []
+        assert sorted(p.name for p in rf.partial_path.iterdir()) == [PARTIAL_MARKER]
         rf.write_text("new.txt", "new")
     assert _tree(out) == {"new.txt": b"new"}
     assert _siblings(out) == {"S1"}

@@ -290,7 +290,7 @@ def test_defaults_for_optional_sections():
     del d["camera"]["phi_deg"]
     s = sc.from_input(d)
     assert s.controller == sc.ControllerSettings("adaptive", 1e-4, "auto", 0.05, "group", 0.1,
-                                                 0.0, 1.0, True)
+                                                 None, 1.0, True)
     assert s.integrator == sc.IntegratorSettings("rk4", 1e-3, 10.0)
     assert s.dh == PUMA560 and s.robot_name == "puma560" and s.description == ""
     for truth, hat in (("A_bar", "A_bar_hat"), ("R_c", "R_c_hat"), ("p_c", "p_c_hat"),
@@ -324,7 +324,7 @@ def test_overrides_by_dotted_name():
     np.testing.assert_allclose(t.p_c_hat, s.p_c + [0.03, -0.02, 0.0])
     assert sc.replace(s, controller__k=4e-4).controller.k == 4e-4
     assert sc.with_overrides(s.to_dict(), {"controller.k": 4e-4}).controller.k == 4e-4
-    assert sc.with_overrides(s, {"controller.u_max": None}).controller.u_max == 0.0
+    assert sc.with_overrides(s, {"controller.u_max": None}).controller.u_max is None
     assert sc.with_overrides(s, {"controller.alpha": np.float64(12.5)}).controller.alpha == 12.5
     # setting one alternative drops the other form
     e = sc.with_overrides(s, {"estimate.R_c": np.eye(3)})

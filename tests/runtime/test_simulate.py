@@ -192,7 +192,7 @@ def test_baselines_run(law, backends):
 
 
 def test_ibvs_first_step_is_minus_lambda_pinv_L_e(backends):
-    s = short("S1", T=0.002, **{"controller.u_max": 0.0, "controller.ibvs_gain": 0.5})
+    s = short("S1", T=0.002, **{"controller.u_max": "none", "controller.ibvs_gain": 0.5})
     be = backends(s.configuration)
     r = simulate(s, be, controller="ibvs_true")
     R_r, x_r = be.fkine(s.q0, s.dh)
@@ -482,12 +482,12 @@ def test_cli_options_reach_the_run(tmp_path):
     out = tmp_path / "x"
     rc, stdout, err = run_cli(["S2", "--controller", "ibvs_wrong", "--dt", "0.002", "--T", "0.1",
                                "--method", "euler", "--set", "controller.ibvs_gain=0.5",
-                               "--set", "controller.u_max=0", "--out", str(out), "--quiet",
+                               "--set", "controller.u_max=none", "--out", str(out), "--quiet",
                                "--no-figures"])
     assert rc == 0, err
     s = json.loads((out / "summary.json").read_text())
     assert (s["controller"], s["method"], s["dt"], s["steps"]) == ("ibvs_wrong", "euler", 0.002, 50)
-    assert s["ibvs_gain"] == 0.5 and s["u_max"] == 0.0 and s["configuration"] == "fixed_camera"
+    assert s["ibvs_gain"] == 0.5 and s["u_max"] == "none" and s["configuration"] == "fixed_camera"
     d = json.loads((out / "scenario.json").read_text())
     assert d["controller"]["law"] == "ibvs_wrong" and d["integrator"]["method"] == "euler"
 
