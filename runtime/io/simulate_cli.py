@@ -209,22 +209,7 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
         return 0
     try:
         args = parser.parse_args(argv)
-        overrides = parse_set(args.set)
-        for name, val in (("integrator.T", args.T), ("integrator.dt", args.dt),
-                          ("integrator.method", args.method),
-                          ("controller.law", args.controller)):
-            if val is not None:
-                overrides[name] = val
-        scen = load_source(args.scenario)
-        if overrides:
-            scen = sc.with_overrides(scen, overrides)
-        if args.log_every < 1:
-            raise _UsageError(f"--log-every must be a positive integer, got {args.log_every}")
-        folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
-        rf = RunFolder(folder, force=args.force, unique=not args.out)
-        sim = Simulation(scen, args.backend, log_every=args.log_every)
-        check_fits(sim.log_size(), sim.n_steps, sim.log_every, scen.n_points, sim.theta.size,
-                   folder.parent)
+        rf, sim = _prepare(args)
     except _UsageError as e:
         err.write(f"{parser.format_usage()}vsgen simulate: {e}\n")
         return 2
@@ -260,6 +245,27 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
         err.write(f"vsgen simulate: {how}; partial results in {location}\n")
         return 143 if term.received else 130
     return 1 if problems else 0
+
+
+def _prepare(args: argparse.Namespace) -> tuple[RunFolder, Simulation]:
+    """Everything checked before a run: scenario, overrides, output folder, backend, and that
+    the log fits memory and disk (nothing is created yet)."""
+    overrides = parse_set(args.set)
+    for name, val in (("integrator.T", args.T), ("integrator.dt", args.dt),
+                      ("integrator.method", args.method), ("controller.law", args.controller)):
+        if val is not None:
+            overrides[name] = val
+    scen = load_source(args.scenario)
+    if overrides:
+        scen = sc.with_overrides(scen, overrides)
+    if args.log_every < 1:
+        raise _UsageError(f"--log-every must be a positive integer, got {args.log_every}")
+    folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
+    rf = RunFolder(folder, force=args.force, unique=not args.out)
+    sim = Simulation(scen, args.backend, log_every=args.log_every)
+    check_fits(sim.log_size(), sim.n_steps, sim.log_every, scen.n_points, sim.theta.size,
+               folder.parent)
+    return rf, sim
 
 
 def _run_into(rf: RunFolder, sim: Simulation, progress: bool, term: Any,

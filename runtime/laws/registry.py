@@ -9,11 +9,13 @@ from typing import TYPE_CHECKING, TypeVar
 if TYPE_CHECKING:
     from vsgen.runtime.laws.base import Controller
 
-__all__ = ["register", "names", "get", "BUILTIN_MODULES"]
+__all__ = ["register", "names", "get", "BUILTIN_MODULES", "DEFAULT_LAW"]
 
 # imported on first use (the laws import the scenario package, which validates against us)
 BUILTIN_MODULES = ("vsgen.runtime.laws.adaptive", "vsgen.runtime.laws.ibvs",
                    "vsgen.runtime.laws.transpose_frozen")
+
+DEFAULT_LAW = "adaptive"   # controller.law when a scenario gives none
 
 _LAWS: dict[str, type[Controller]] = {}
 _loaded = False
@@ -38,9 +40,9 @@ def _load() -> None:
 
 
 def names() -> tuple[str, ...]:
-    """Every registered law, in registration order."""
+    """Every registered law, in alphabetical order."""
     _load()
-    return tuple(_LAWS)
+    return tuple(sorted(_LAWS))
 
 
 def get(name: str) -> type[Controller]:

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsgen.errors import FieldError
+from vsgen.runtime.laws.registry import DEFAULT_LAW
 from vsgen.runtime.model.camera import is_rotation
 
 ROT_TOL = 1e-6
@@ -43,7 +44,7 @@ _ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {
     "goal": [(("q_d",), ("p_d",))],
 }
 _CONTROLLER_DEFAULTS: dict[str, Any] = dict(
-    law="adaptive", k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
+    law=DEFAULT_LAW, k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
     u_max="none", ibvs_gain=1.0, sign_guard=True)
 _INTEGRATOR_DEFAULTS: dict[str, Any] = dict(method="rk4", dt=1e-3, T=10.0)
 
