@@ -56,16 +56,20 @@ class ScenarioError(FieldError):
 
 
 # ---------------------------------------------------------------- typed field readers
-def _plain(x: Any) -> Any:
-    """Numpy values and tuples to plain Python (so overrides may pass numpy)."""
+def _plain(x: Any, path: str = "") -> Any:
+    """Numpy values and tuples to plain Python (so overrides may pass numpy); an integer too
+    large for a float is refused here, naming its field."""
     if isinstance(x, np.ndarray):
-        return x.tolist()
+        return _plain(x.tolist(), path)
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
+        return {str(k): _plain(v, f"{path}.{k}".strip(".")) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [_plain(v, path) for v in x]
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) > 1e300:
+        raise ScenarioError(path or "file", f"the integer {str(x)[:12]}... is too large "
+                                            "(beyond the floating-point range)")
     return x
 
 

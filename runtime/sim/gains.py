@@ -48,6 +48,9 @@ def group_gamma0(theta_hat0: NDArray[np.float64], groups: list[str], Wbar: NDArr
     S = (Wbar * d) @ Wbar.T
     w = 1.0 / np.sqrt(zr)
     S = S * w[:, None] * w[None, :]
+    if not np.all(np.isfinite(S)):
+        raise ScenarioError("controller.gamma0", "the group rule met non-finite numbers at t = 0 "
+                            "(Θ̂(0) or the regressor W̄ overflow: check the estimate)")
     lam = alpha * float(np.max(np.linalg.eigvalsh(0.5 * (S + S.T))))
     if not lam > 0 or not math.isfinite(lam):
         raise ScenarioError("controller.gamma0", "the group rule needs a nonzero regressor W̄ at "
@@ -60,4 +63,7 @@ def lam_max_sym(A: NDArray[np.float64], zrows: NDArray[np.float64]) -> float:
     """λmax(Z⁻¹ A Aᵀ) via the similar symmetric Z^-½ A Aᵀ Z^-½ (zrows > 0)."""
     w = 1.0 / np.sqrt(zrows)
     B = A * w[:, None]
-    return float(np.max(np.linalg.eigvalsh(B @ B.T)))
+    M = B @ B.T
+    if not np.all(np.isfinite(M)):
+        return float("inf")      # reported as a gain above the stability limit
+    return float(np.max(np.linalg.eigvalsh(M)))

@@ -83,6 +83,10 @@ def _start(s: Scenario, be: Any, mon: HealthMonitor) -> tuple[Start, bool]:
     R_r, x_r = be.fkine(s.q0, s.dh)
     J = be.jacob0(s.q0, s.dh)
     p0, z0 = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)
+    for name, field, value in (("Θ", "camera", theta), ("Θ̂(0)", "estimate", th0)):
+        if not np.all(np.isfinite(value)):
+            raise ScenarioError(field, f"the parameter vector {name} is not finite (an entry "
+                                       "overflows): the values are out of any usable range")
     _, zh0 = be.predict(R_r, x_r, th0)
     flipped = False
     if s.controller.sign_guard and np.all(zh0 < 0):

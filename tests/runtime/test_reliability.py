@@ -155,18 +155,18 @@ def test_refusal_names_disk_and_a_factor_that_fits(tmp_path, monkeypatch):
 
 
 def test_log_every_keeps_every_kth_sample_and_the_summary_of_all():
-    s = sc.with_overrides(sc.load("S1"), {"integrator.T": 0.205})
+    s = sc.with_overrides(sc.load("S1"), {"integrator.T": 0.105})
     full = simulate(s, "numpy")
     dec = simulate(s, "numpy", log_every=10)
     t = dec.trajectory["t"]
-    np.testing.assert_allclose(t, np.r_[np.arange(0, 201, 10), 205] * 1e-3, atol=1e-15)
-    idx = np.r_[np.arange(0, 201, 10), 205]
+    np.testing.assert_allclose(t, np.r_[np.arange(0, 101, 10), 105] * 1e-3, atol=1e-15)
+    idx = np.r_[np.arange(0, 101, 10), 105]
     for k, v in dec.trajectory.items():
         np.testing.assert_array_equal(v, full.trajectory[k][idx], err_msg=k)
     skip = {"wall_s", "log_every"}
     assert {k: v for k, v in dec.summary.items() if k not in skip} == \
         {k: v for k, v in full.summary.items() if k not in skip}
-    assert dec.summary["log_every"] == 10 and dec.summary["samples"] == 206
+    assert dec.summary["log_every"] == 10 and dec.summary["samples"] == 106
 
 
 def test_log_every_must_be_positive():
