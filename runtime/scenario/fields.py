@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsgen.errors import FieldError
+from vsgen.runtime.laws.registry import DEFAULT_LAW
 from vsgen.runtime.model.camera import is_rotation
 
 ROT_TOL = 1e-6
@@ -43,8 +44,8 @@ _ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {
     "goal": [(("q_d",), ("p_d",))],
 }
 _CONTROLLER_DEFAULTS: dict[str, Any] = dict(
-    law="adaptive", k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
-    u_max=0.0, ibvs_gain=1.0, sign_guard=True)
+    law=DEFAULT_LAW, k=1e-4, alpha="auto", epsilon=0.05, gamma0="group", gamma0_target=0.1,
+    u_max="none", ibvs_gain=1.0, sign_guard=True)
 _INTEGRATOR_DEFAULTS: dict[str, Any] = dict(method="rk4", dt=1e-3, T=10.0)
 
 
@@ -55,16 +56,20 @@ class ScenarioError(FieldError):
 
 
 # ---------------------------------------------------------------- typed field readers
-def _plain(x: Any) -> Any:
-    """Numpy values and tuples to plain Python (so overrides may pass numpy)."""
+def _plain(x: Any, path: str = "") -> Any:
+    """Numpy values and tuples to plain Python (so overrides may pass numpy); an integer too
+    large for a float is refused here, naming its field."""
     if isinstance(x, np.ndarray):
-        return x.tolist()
+        return _plain(x.tolist(), path)
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
+        return {str(k): _plain(v, f"{path}.{k}".strip(".")) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [_plain(v, path) for v in x]
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) > 1e300:
+        raise ScenarioError(path or "file", f"the integer {str(x)[:12]}... is too large "
+                                            "(beyond the floating-point range)")
     return x
 
 
