@@ -1,5 +1,5 @@
 """`vsgen verify`: every identity proved symbolically, checked at random states, and Πu
-checked against finite differences of the true geometry on a PUMA 560 (NOTES §1).
+checked against finite differences of the true geometry on a PUMA 560 (conventions: docs/conventions.md).
 
 An erratum is a check whose expected outcome is failure: it passes when the paper's printed
 form is refuted by a large residual.
@@ -21,6 +21,8 @@ from .sampling import Evaluator, sample_state
 NUMERIC_TOL = 1e-10
 FD_TOL = 1e-8
 REFUTED = 1e-3          # a printed form is refuted when its residual exceeds this
+RANK_TOL = 1e-10        # singular values below this fraction of the largest count as zero
+PE_DECAY = 1e-3         # (50) fails when λmin of the last window is below this × the first
 
 
 @dataclass
@@ -91,7 +93,7 @@ def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "syme
 
 
 def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]:
-    """Counts and the Lyapunov derivative: errata 6, 7 and 8."""
+    """Counts, the Lyapunov derivative and the excitation conditions: errata 6, 7 and 8."""
     cfg, par, n = m.config.name, m.param, m.n_points
     out = []
     zero_cols = [par.entries[j].name for j in range(m.p)
@@ -123,28 +125,103 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
                            "(27), (44)-(49), Thm 1", cfg, "numeric, 20 random states", worst,
                            worst <= NUMERIC_TOL, "holds (erratum 7)"))
 
-    # identifiability: ∫W̄ᵀW̄ at Θ̂ = Θ under rich motion has rank p − 1, null vector along Θ
-    st0 = states[0]
-    G = np.zeros((m.p, m.p))
-    for _ in range(60):
+    out.append(identifiability_check(m, ev, states[0], rng))
+    out.append(excitation_check(m, ev, states))
+    return out
+
+
+def identifiability_check(m: Model, ev: Evaluator, st0: dict, rng, n_poses: int = 60) -> CheckResult:
+    """(51): ∫W̄ᵀW̄ at Θ̂ = Θ over ``n_poses`` random poses has rank p − 1, its null vector along Θ.
+
+    The rank is read from the singular values of the stacked W̄ rows with unit-norm columns:
+    rank SᵀS = rank S, the column scaling is a congruence, and it avoids squaring a condition
+    number that already reaches 1e7 (the Gram matrix would push the gap below round-off).
+    """
+    n, Wbar = m.n_points, se.DenseMatrix(m.Wbar)
+    rows = []
+    for _ in range(n_poses):
         st = sample_state(m, ev, rng, physical=st0["phys"])
         vec = st["vector"].copy()
         off = len(vec) - m.p
         vec[off:] = st["theta"]
         vec[off - 2 * n: off] = st["p"]
-        Wb = ev(Wbar, {"vector": vec}).reshape(2 * n, m.p)
-        G += Wb.T @ Wb
-    w, V = np.linalg.eigh(G / np.max(np.abs(G)))
-    rank = int(np.sum(w > 1e-12 * w[-1]))
-    th = st0["theta"] / np.linalg.norm(st0["theta"])
-    align = abs(V[:, 0] @ th)
-    out.append(CheckResult(f"rank ∫W̄ᵀW̄ = {rank} of {m.p} under rich motion, null vector ∥ Θ "
-                           f"(|cos| = {align:.12f})", "(51)", cfg, "numeric, 60 random poses",
-                           1 - align, rank == m.p - 1 and 1 - align < 1e-8, "fails (erratum 8)"))
-    Pi_rank = int(np.linalg.matrix_rank(ev(Pi_hat, st0).reshape(2 * n, 6)))
-    out.append(CheckResult(f"Π̂Π̂ᵀ is {2 * n}×{2 * n} of rank {Pi_rank} ≤ 6", "(50)", cfg,
-                           "numeric", float(Pi_rank), Pi_rank <= 6 < 2 * n, "fails (erratum 8)"))
-    return out
+        rows.append(ev(Wbar, {"vector": vec}).reshape(2 * n, m.p))
+    S = np.vstack(rows)
+    scale = np.linalg.norm(S, axis=0)
+    _, sv, Vt = np.linalg.svd(S / scale)
+    rel = sv / sv[0]
+    rank = int(np.sum(rel > RANK_TOL))
+    null = Vt[-1] / scale
+    align = abs(null @ st0["theta"]) / (np.linalg.norm(null) * np.linalg.norm(st0["theta"]))
+    ok = rank == m.p - 1 and rel[-2] > 1e3 * RANK_TOL and 1 - align < 1e-8
+    return CheckResult(f"rank ∫W̄ᵀW̄ = {rank} of {m.p} under rich motion, null vector ∥ Θ "
+                       f"(|cos| = {align:.12f}; σ_p−1/σ_1 = {rel[-2]:.1e}, σ_p/σ_1 = {rel[-1]:.1e})",
+                       "(51)", m.config.name, f"numeric, {n_poses} random poses", 1 - align, ok,
+                       "fails (erratum 8)")
+
+
+def excitation_check(m: Model, ev: Evaluator, states, motion: str = "regulation") -> CheckResult:
+    """(50) along a motion that stops: λmin of ∫Π̂Π̂ᵀ over a sliding window decays to 0.
+
+    The pose converges exponentially to a goal (time constant 1 s, 8 s, one window = 1 s);
+    p_d is the image at the goal and Θ̂ is fixed. While the camera moves, Π̂ changes and the
+    window integral has full rank 2N; once it stops, the integrand is one matrix of rank ≤ 6.
+    ``motion="persistent"`` keeps the motion going (a test shows the row then fails).
+    """
+    first, last = window_lambda_min(m, ev, states, motion)
+    ratio = last / first
+    return CheckResult(f"λmin/λmax of ∫_window Π̂Π̂ᵀ ({2 * m.n_points}×{2 * m.n_points}) along a "
+                       f"converging motion: {first:.2e} (first 1 s) → {last:.2e} (last 1 s)",
+                       "(50)", m.config.name, f"numeric, {motion} trajectory, 8 s",
+                       ratio, ratio < PE_DECAY, "fails (erratum 8)")
+
+
+def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation",
+                      duration: float = 8.0, dt: float = 0.05) -> tuple[float, float]:
+    """λmin of ∫Π̂Π̂ᵀ dt (scaled by its largest eigenvalue) over the first and last 1 s window."""
+    st0 = next((s for s in states if np.min(s["z"]) > 0.1), states[0])
+    n, phys = m.n_points, st0["phys"]
+    Pi_hat = m.Pi_nu_of(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
+    R_d, x_d = st0["R_r"], st0["x_r"]
+    d_rot, d_pos = np.array([0.30, -0.25, 0.35]), np.array([0.10, 0.08, -0.12])
+    idx = {k: ev.symbols.index(getattr(m.s, k)[0]) for k in ("p", "p_d", "p_hat")}
+    goal = sample_state(m, ev, np.random.default_rng(0), physical=phys, R_r=R_d, x_r=x_d,
+                        nu=np.zeros(6))
+    times = np.arange(0.0, duration + dt / 2, dt)
+    integrand = []
+    for t in times:
+        c = np.exp(-t) if motion == "regulation" else np.cos(2.0 * t)
+        w = d_rot * c if motion == "regulation" else d_rot * np.array([c, np.sin(3 * t), 1.0])
+        R, x = R_d @ _expm_so3(w), x_d + d_pos * c
+        st = sample_state(m, ev, np.random.default_rng(0), physical=phys, R_r=R, x_r=x,
+                          nu=np.zeros(6))
+        vec = st["vector"]
+        vec[idx["p_d"]: idx["p_d"] + 2 * n] = goal["p"]
+        vec[-m.p:] = st0["theta_hat"]
+        vec[idx["p_hat"]: idx["p_hat"] + 2 * n] = _p_hat(ev, vec, n)
+        P = ev(Pi_hat, {"vector": vec}).reshape(2 * n, 6)
+        integrand.append(P @ P.T)
+    per_window = int(round(1.0 / dt))
+    lam = []
+    for block in (integrand[:per_window], integrand[-per_window:]):
+        w = np.linalg.eigvalsh(np.sum(block, axis=0) * dt)
+        lam.append(w[0] / w[-1])
+    return lam[0], lam[1]
+
+
+def _p_hat(ev: Evaluator, vec: np.ndarray, n: int) -> np.ndarray:
+    st = {"vector": vec}
+    return ev(ev.n_hat, st) / np.repeat(ev(ev.z_hat, st), 2)
+
+
+def _expm_so3(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: the rotation exp(S(w))."""
+    a = float(np.linalg.norm(w))
+    if a < 1e-15:
+        return np.eye(3)
+    k = w / a
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
 
 
 def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndarray:

@@ -229,10 +229,48 @@ def test_erratum7_alpha_max_z_suffices(models, name):
 def test_erratum8_rank_rows(rows, name):
     (r,) = find(rows, name, "rank ∫W̄ᵀW̄ = 119 of 120", "numeric")
     assert r["expected"] == "fails (erratum 8)" and r["passed"]
-    (r,) = find(rows, name, "Π̂Π̂ᵀ is 8×8 of rank", "numeric")
-    assert r["expected"] == "fails (erratum 8)" and r["passed"] and r["residual"] <= 6
+    (r,) = find(rows, name, "λmin/λmax of ∫_window Π̂Π̂ᵀ (8×8)", "regulation trajectory")
+    assert r["expected"] == "fails (erratum 8)" and r["passed"] and r["residual"] < verify.PE_DECAY
     for r in find(rows, name, "W̄(p̂) Θ̂ = 0"):
         assert r["passed"]
+
+
+@pytest.fixture(scope="module")
+def sampled(models):
+    out = {}
+    for name, m in models.items():
+        ev = Evaluator(m)
+        rng = np.random.default_rng(0)
+        out[name] = (m, ev, [sample_state(m, ev, rng) for _ in range(5)], rng)
+    return out
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum8_excitation_row_flips_under_persistent_motion(sampled, name):
+    """Mutation: a motion that never stops keeps λmin of the window integral away from 0, so
+    the 'expected failure of (50)' row must fail; the regulation motion makes it pass."""
+    m, ev, states, _ = sampled[name]
+    assert verify.excitation_check(m, ev, states, "regulation").passed
+    moving = verify.excitation_check(m, ev, states, "persistent")
+    assert not moving.passed and moving.residual > 0.1
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum8_rank_row_fails_when_motion_is_too_poor(sampled, name):
+    """Mutation: three poses give 3·2N = 24 rows < p − 1, so the rank row must fail."""
+    m, ev, states, rng = sampled[name]
+    assert not verify.identifiability_check(m, ev, states[0], rng, n_poses=3).passed
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("n_points", [5, 6])
+def test_verify_passes_for_more_points(n_points):
+    """The rank and excitation rows hold for N ≠ 4 (the rank is p − 1 = 27N + 11)."""
+    results, _ = verify.run(["camera_in_hand"], n_points=n_points)
+    failed = [r.identity for r in results if not r.passed]
+    assert not failed, failed
+    (r,) = [r for r in results if r.identity.startswith("rank ∫W̄ᵀW̄")]
+    assert f"= {11 + 27 * n_points} of {12 + 27 * n_points}" in r.identity
 
 
 @pytest.mark.parametrize("name", CONFIG_NAMES)
