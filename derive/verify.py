@@ -163,7 +163,8 @@ def identifiability_check(m: Model, ev: Evaluator, st0: dict, rng, n_poses: int 
 def excitation_check(m: Model, ev: Evaluator, states, motion: str = "regulation") -> CheckResult:
     """(50) along a motion that stops: λmin of ∫Π̂Π̂ᵀ over a sliding window decays to 0.
 
-    The pose converges exponentially to a goal (time constant 1 s, 8 s, one window = 1 s);
+    The pose converges to a goal along a decaying multi-frequency motion (envelope e^{-t},
+    12 s, one window = 1 s);
     p_d is the image at the goal and Θ̂ is fixed. While the camera moves, Π̂ changes and the
     window integral has full rank 2N; once it stops, the integrand is one matrix of rank ≤ 6.
     ``motion="persistent"`` keeps the motion going (a test shows the row then fails).
@@ -172,12 +173,12 @@ def excitation_check(m: Model, ev: Evaluator, states, motion: str = "regulation"
     ratio = last / first
     return CheckResult(f"λmin/λmax of ∫_window Π̂Π̂ᵀ ({2 * m.n_points}×{2 * m.n_points}) along a "
                        f"converging motion: {first:.2e} (first 1 s) → {last:.2e} (last 1 s)",
-                       "(50)", m.config.name, f"numeric, {motion} trajectory, 8 s",
+                       "(50)", m.config.name, f"numeric, {motion} trajectory, 12 s",
                        ratio, ratio < PE_DECAY, "fails (erratum 8)")
 
 
 def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation",
-                      duration: float = 8.0, dt: float = 0.05) -> tuple[float, float]:
+                      duration: float = 12.0, dt: float = 0.05) -> tuple[float, float]:
     """λmin of ∫Π̂Π̂ᵀ dt (scaled by its largest eigenvalue) over the first and last 1 s window."""
     st0 = next((s for s in states if np.min(s["z"]) > 0.1), states[0])
     n, phys = m.n_points, st0["phys"]
@@ -190,9 +191,9 @@ def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation
     times = np.arange(0.0, duration + dt / 2, dt)
     integrand = []
     for t in times:
-        c = np.exp(-t) if motion == "regulation" else np.cos(2.0 * t)
-        w = d_rot * c if motion == "regulation" else d_rot * np.array([c, np.sin(3 * t), 1.0])
-        R, x = R_d @ _expm_so3(w), x_d + d_pos * c
+        decay = np.exp(-t) if motion == "regulation" else 1.0
+        wave = np.array([np.cos(4 * t), np.sin(5 * t), np.cos(3 * t)])
+        R, x = R_d @ _expm_so3(d_rot * decay * wave), x_d + d_pos * decay * wave[::-1]
         st = sample_state(m, ev, np.random.default_rng(0), physical=phys, R_r=R, x_r=x,
                           nu=np.zeros(6))
         vec = st["vector"]
