@@ -8,8 +8,8 @@ Before the run (:meth:`HealthMonitor.pre_run`, events at t = 0)
   * ``gain_above_stability_limit``: the fastest mode of the error dynamics linearised at t = 0,
     ``k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt`` (true depths Z; for IBVS ``λ·max|eig(L L̂⁺)|·dt``), exceeds the
     integrator's stability limit on the negative real axis (RK4 2.785, Euler 2).
-  * ``alpha_below_max_depth``: α < max_i z_i(0) (NOTES erratum 7: the Lyapunov step needs
-    α ≥ max z).
+  * ``alpha_below_max_depth``: α < max_i z_i(0) (docs/errata-background.md#erratum-7: the
+    Lyapunov step needs α > max z).
   * ``predicted_depth_below_epsilon`` (some ẑ_i(0) < ε), ``sign_flip`` (sign-branch guard).
 
 Every sample (:meth:`HealthMonitor.sample`; the first three stop the run, checked in this
@@ -25,8 +25,13 @@ order)
   * ``fov_exit``: a true feature point outside [0, width] × [0, height] (point index).
   * ``stalled`` (does not stop): |u|∞ < ``stall_u`` continuously for more than ``stall_time``
     while the RMS error is above ``tol_px``.
-  * ``v_increase``: V(t+dt) > V(t) + ``v_rel``·|V(t)| (counted; first time and largest relative
-    increase reported). Not applied to the IBVS baselines, which have no V.
+  * ``v_increase``: V(t+dt) − V(t) > ``v_step_rel``·|V(t) − V(t−dt)| + ``v_ulps``·eps·|V(t)|
+    (counted; first time, largest absolute and relative increase reported). The tolerance is
+    the size of what the integrator can get wrong in one step: a fraction of the step's own
+    change (RK4's local error at the stability numbers of these runs is far below 1 % of
+    the increment) plus the round-off of evaluating V. A tolerance relative to |V| alone
+    would be dominated by the parameter term Θ̃ᵀΓ⁻¹Θ̃ and exceed the late steps' change by
+    orders of magnitude. Not applied to the IBVS baselines, which have no V.
   * ``projection`` (edge-triggered; active steps counted) and ``sign_flip``.
 
 Every ``check_period`` seconds (:meth:`HealthMonitor.periodic`)
@@ -73,7 +78,8 @@ class Thresholds:
     stall_time: float = 0.5        # s of continuous "not moving" before a stall is declared
     diverge_factor: float = 10.0   # RMS error above this multiple of its initial value
     pixel_limit: float = 1e4       # |pixel coordinate| beyond this is divergence
-    v_rel: float = 1e-9            # relative increase of V in one step that is counted
+    v_step_rel: float = 1e-2       # V increase counted above this × the previous step's |ΔV| ...
+    v_ulps: float = 64.0           # ... plus this many ulps of |V| (round-off of V)
     chatter_window: int = 100      # steps in the sliding window of the chatter test
     chatter_reversals: int = 10    # reversals of u within the window that mean instability
     sigma_J: float = 1e-3          # σmin(J_r) below this: near a kinematic singularity
@@ -122,7 +128,9 @@ class HealthMonitor:
         self.stall_time: float | None = None
         # V
         self._V_prev: float | None = None
+        self._dV_prev = 0.0
         self.v_increases = 0
+        self.v_max_increase = 0.0
         self.v_first_increase: float | None = None
         self.v_max_rel_increase = 0.0
         # projection and sign guard
@@ -177,7 +185,7 @@ class HealthMonitor:
             self._alpha_warned = True
             self.event(0.0, "alpha_below_max_depth",
                        f"alpha = {alpha:.4g} < max true depth {zmax:.4g} m: the Lyapunov step "
-                       "needs alpha >= max z_i (NOTES erratum 7); V may increase or the run stall",
+                       "needs alpha > max z_i (docs/errata-background.md#erratum-7); V may increase or the run stall",
                        point=int(np.argmax(z0)) + 1)
         if z_hat0 is not None and epsilon is not None:
             for i in np.flatnonzero(np.asarray(z_hat0) < epsilon):
@@ -249,13 +257,18 @@ class HealthMonitor:
         # V
         if self.watch_v and V is not None:
             Vp = self._V_prev
-            if Vp is not None and V - Vp > th.v_rel * abs(Vp):
+            tol = (th.v_step_rel * abs(self._dV_prev) + th.v_ulps * np.finfo(float).eps * abs(Vp)
+                   if Vp is not None else 0.0)
+            if Vp is not None and V - Vp > tol:
                 rel = (V - Vp) / abs(Vp) if Vp != 0 else math.inf
                 self.v_increases += 1
+                self.v_max_increase = max(self.v_max_increase, V - Vp)
                 self.v_max_rel_increase = max(self.v_max_rel_increase, rel)
                 if self.v_first_increase is None:
                     self.v_first_increase = t
                 self.event(t, "v_increase", f"V rose by {rel:.3g} (relative) in one step")
+            if Vp is not None:
+                self._dV_prev = V - Vp
             self._V_prev = V
         # projection
         if proj_active > 0:
@@ -299,7 +312,7 @@ class HealthMonitor:
             if zmax > self.alpha:
                 self._alpha_warned = True
                 self.event(t, "alpha_below_depth", f"true depth {zmax:.4g} m exceeds alpha = "
-                           f"{self.alpha:.4g} (NOTES erratum 7)", point=int(np.argmax(z)) + 1)
+                           f"{self.alpha:.4g} (docs/errata-background.md#erratum-7)", point=int(np.argmax(z)) + 1)
         if J_r is not None:
             smin = float(np.linalg.svd(J_r, compute_uv=False)[-1])  # raises if not finite
             self.sigma_min_J = min(self.sigma_min_J, smin)
@@ -328,6 +341,7 @@ class HealthMonitor:
             "sign_flips": self.sign_flips,
             "v_increases": self.v_increases if self.watch_v else None,
             "v_first_increase": self.v_first_increase,
+            "v_max_increase": self.v_max_increase if self.watch_v else None,
             "v_max_rel_increase": self.v_max_rel_increase if self.watch_v else None,
             "stall_time": self.stall_time,
             "sigma_min_J": fin(self.sigma_min_J),
