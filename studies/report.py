@@ -29,7 +29,8 @@ import numpy as np
 from vsgen.studies import report_theory as rt
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder
-from vsgen.studies.report_md import identifiability_rows, num, table, theorem_section
+from vsgen.studies.report_md import (adaptation_section, identifiability_rows, num, table,
+                                     theorem_section)
 
 __all__ = ["report_main", "SECTIONS", "Settings"]
 
@@ -213,7 +214,23 @@ class Report:
         ax.set_title(f"S1: V − min V (V from {tr['V'][0]:.6g} to {tr['V'][-1]:.6g})")
         path, figs["lyapunov"] = self.fig("lyapunov.png")
         _save(fig, path)
-        return theorem_section("S1", r.summary, modes, resid, pe, lyap, figs)
+        text = theorem_section("S1", r.summary, modes, resid, pe, lyap, figs)
+        return text + "\n" + adaptation_section(self.adaptation())
+
+    def adaptation(self) -> dict[str, dict]:
+        """S1 and S2: the adaptive run against the frozen-Θ̂ run (run here if section 3 did not)."""
+        from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
+        out = {}
+        for name in ("S1", "S2"):
+            s = self.scenario(name)
+            be = self.backend(s.configuration)
+            for law in ("adaptive", "transpose_frozen"):
+                if (name, law) not in self.runs:
+                    self.runs[(name, law)] = simulate(s, backend=be, controller=law)
+            theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
+            out[name] = rt.adaptation_benefit(be, s, self.runs[(name, "adaptive")].trajectory,
+                                              self.runs[(name, "transpose_frozen")].trajectory, theta)
+        return out
 
     # ------------------------------------------------------------ 5
     def identifiability(self) -> str:

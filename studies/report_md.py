@@ -6,7 +6,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["table", "num", "theorem_section", "identifiability_rows"]
+__all__ = ["table", "num", "theorem_section", "identifiability_rows", "adaptation_section"]
 
 
 def num(x: Any, fmt: str = ".3g", unit: str = "") -> str:
@@ -47,25 +47,30 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
     r51 = [w["rank51"] for w in wins]
     n50, n51 = pe["size50"], pe["size51"]
     slow = modes["slowest_tau"]
+    T_txt = f"[0, {num(T, '.3g')}] s"
+    limit = summ.get("stability_limit")
+    sn = summ.get("stability_number") or modes.get("stability_number")   # at t = 0 (the run's monitor)
+    headroom = limit / sn if limit and sn else None
     claims = [
         ("‖e(t)‖ → 0", f"RMS {num(summ.get('rms_initial'), '.1f')} px → "
-         f"{num(summ.get('rms_final'), '.3g')} px at t = {num(T, '.3g')} s; late decay "
+         f"{num(summ.get('rms_final'), '.3g')} px over {T_txt}; late decay "
          f"τ ≈ {num(modes['measured_tau'], '.3g')} s against the slowest mode "
-         f"τ = {num(slow, '.3g')} s", "converges, but at the rate of the slowest mode: "
-         "not to 0 within the horizon" if (summ.get('rms_final') or 0) > 0.1 else "holds"),
+         f"τ = {num(slow, '.3g')} s", "consistent with a slow convergence; the limit is not "
+         "shown by a finite run (and Π̂ᵀe → 0 implies e → 0 only locally when 2N > 6)"),
         ("‖Θ̃(t)‖ → 0", f"min_c‖Θ̂ − cΘ‖/‖Θ‖: {num(resid['r0'], '.4f')} → {num(resid['r1'], '.4f')};"
-         f" ‖Θ̃‖/‖Θ‖: {num(resid['n0'], '.4f')} → {num(resid['n1'], '.4f')}",
-         "does not hold (erratum 8): only W̄Θ̃ → 0" if resid["r1"] > 0.5 * resid["r0"]
-         else "holds"),
-        ("PE (50): γ1 I ≤ ∫Π̂Π̂ᵀ", f"Π̂ is {n50}×6: Π̂Π̂ᵀ has rank ≤ 6 < {n50} at every instant; "
-         f"windowed integrals: numerical rank {min(r50)}–{max(r50)}, λmin/λmax "
-         f"{num(max(cond50), '.2g')} → {num(cond50[-1], '.2g')}",
-         "fails: no uniform γ1 > 0 once the motion stops (erratum 8)"),
+         f" ‖Θ̃‖/‖Θ‖: {num(resid['n0'], '.4f')} → {num(resid['n1'], '.4f')} over {T_txt}",
+         "not shown, and cannot be guaranteed: Θ is identifiable only up to scale and sign, and "
+         "regulation is not persistently exciting (erratum 8); only W̄Θ̃ → 0 is measured"),
+        ("PE (50): γ1 I ≤ ∫Π̂Π̂ᵀ", f"windowed integrals of the {n50}×{n50} Π̂Π̂ᵀ: numerical rank "
+         f"{max(r50)} → {r50[-1]}, λmin/λmax {num(max(cond50), '.2g')} → {num(cond50[-1], '.2g')}",
+         "fails on this run: λmin decays towards 0 as the motion stops (erratum 8)"),
         ("PE (51): γ3 I ≤ ∫W̄ᵀW̄", f"rank {max(r51)} → {r51[-1]} of p = {n51} per window, "
-         f"{pe['rank51_whole_run']} over the whole run", "fails (erratum 8)"),
-        ("V non-increasing", f"{lyap['increases']} increases over {lyap['samples']} samples "
-         f"(tolerance {lyap['rel']:g}·|V|); V {num(lyap.get('V0'), '.4g')} → "
-         f"{num(lyap.get('V_end'), '.4g')}", "holds" if lyap.get("monotone") else "fails"),
+         f"{pe['rank51_whole_run']} over the whole run", "fails on this run (erratum 8)"),
+        ("V non-increasing", f"{lyap['increases']} increases over {lyap['samples']} samples in "
+         f"{T_txt} (tolerance {lyap['rel']:g}·|ΔV| of the previous step); V "
+         f"{num(lyap.get('V0'), '.4g')} → {num(lyap.get('V_end'), '.4g')}",
+         f"consistent with V̇ ≤ 0 over {T_txt}" if lyap.get("monotone")
+         else "not consistent: V rose"),
     ]
     out = [f"Measured on the {name} run of the adaptive law above (RK4, dt = "
            f"{summ.get('dt')} s, T = {num(T, '.3g')} s).", "",
@@ -82,9 +87,11 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
                      [(i + 1, _eig(v), num(t, ".4g"))
                       for i, (v, t) in enumerate(zip(modes["nonzero"], modes["time_constants"]))]))
     out += ["", f"The error's late decay (log-linear fit over the last 40 % of the run) has "
-            f"τ ≈ {num(modes['measured_tau'], '.3g')} s: the slowest modes set the rate, and "
-            "the transpose law u = −kΠ̂ᵀe cannot speed them up without the fastest mode "
-            "crossing the integrator's limit.", "",
+            f"τ ≈ {num(modes['measured_tau'], '.3g')} s: the slowest modes set the rate. The "
+            f"fastest mode's stability number at t = 0 is {num(sn, '.3g')} against "
+            f"the limit {num(limit, '.4g')}, so k can grow by at most "
+            f"{num(headroom, '.2g')}× (every mode, the slowest included, speeds up by the same "
+            "factor) before the fastest crosses the integrator's limit.", "",
             "### 4.2 Θ̃ → 0: best-scale residual", "",
             f"p is invariant to Θ → cΘ, so the most the images can tell is Θ up to scale. The "
             f"best-scale residual min_c‖Θ̂ − cΘ‖/‖Θ‖ goes from {num(resid['r0'], '.4f')} to "
@@ -103,8 +110,10 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
     out += ["", f"![PE spectra]({figs['pe']})", "",
             "### 4.4 The Lyapunov function", "",
             f"V = ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (true Θ): {lyap['increases']} increases beyond "
-            f"{lyap['rel']:g}·|V| over {lyap['samples']} samples; largest relative step "
-            f"{num(lyap.get('max_rel_increase'), '.3g')}.", "", f"![V]({figs['lyapunov']})", ""]
+            f"{lyap['rel']:g}·|ΔV| of the previous step over {lyap['samples']} samples; largest "
+            f"increase {num(lyap.get('max_increase'), '.3g')}. The Lyapunov argument needs "
+            "α > max z strictly and bounded signals (erratum 7).", "",
+            f"![V]({figs['lyapunov']})", ""]
     return "\n".join(out)
 
 
@@ -123,3 +132,37 @@ def identifiability_rows(results: Mapping[str, Mapping[str, Any]]) -> list[tuple
                      num(sv[1], ".2e") if sv.size > 1 else "—", num(r["gap"], ".2e"),
                      num(r["null_cos_theta"], ".12f"), num(r["W_theta_rel"], ".1e")))
     return rows
+
+
+def adaptation_section(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """Adaptive law against the frozen initial estimate, per scenario (report_theory numbers)."""
+    rows = []
+    for name, r in results.items():
+        rows.append((name, num(r["rms_final"]["adaptive"], ".4g"), num(r["rms_final"]["frozen"], ".4g"),
+                     num(r["depth_err_0"], ".3f"), num(r["depth_err_end"]["adaptive"], ".3f"),
+                     num(r["depth_err_end"]["frozen"], ".3f"),
+                     num(r["slowest_tau"]["estimated"], ".4g"), num(r["slowest_tau"]["calibrated"], ".4g")))
+    return "\n".join([
+        "### 4.5 What adaptation buys", "",
+        "The same start and wrong calibration with Θ̂ frozen at Θ̂(0) (u = −kΠ̂ᵀe, no update), "
+        "against the adaptive law. Depth error: max_i |ẑ_i − z_i|/z_i. Slowest mode of "
+        "kZ⁻¹ΠΠ̂ᵀ at the end of the adaptive run, with Θ̂(end) and with the true Θ (calibrated).", "",
+        table(("scenario", "RMS end, adaptive [px]", "RMS end, frozen [px]", "depth error t = 0",
+               "depth error end, adaptive", "depth error end, frozen", "slowest τ, Θ̂(end) [s]",
+               "slowest τ, calibrated [s]"), rows), "",
+        ] + [_adaptation_verdict(name, r) for name, r in results.items()] + [""])
+
+
+def _adaptation_verdict(name: str, r: Mapping[str, Any]) -> str:
+    ra, rf = r["rms_final"]["adaptive"], r["rms_final"]["frozen"]
+    gain = (rf - ra) / rf
+    da, df = r["depth_err_end"]["adaptive"], r["depth_err_end"]["frozen"]
+    te, tc = r["slowest_tau"]["estimated"], r["slowest_tau"]["calibrated"]
+    benefit = ("no measurable benefit" if abs(gain) < 0.05 else
+               f"{'a' if gain > 0 else 'a negative'} difference of {100 * abs(gain):.0f} %")
+    return (f"- {name}: adaptation gives {benefit} in the final RMS error over [0, "
+            f"{num(r['T'], '.3g')}] s ({num(ra, '.4g')} against {num(rf, '.4g')} px); the depth "
+            f"error ends at {num(da, '.3f')} with adaptation and {num(df, '.3f')} frozen "
+            f"({num(da / df, '.2g')}×); with the true Θ the slowest mode is {num(tc, '.4g')} s "
+            f"(spread {num(r['spread']['calibrated'], '.2g')}×) against {num(te, '.4g')} s with "
+            "Θ̂(end): calibrating does not remove the slow modes, the conditioning of Π sets them.")

@@ -6,7 +6,7 @@
 * :func:`pe_windows`: the windowed integrals of conditions (50) ∫Π̂Π̂ᵀ and (51) ∫W̄ᵀW̄ along a
   logged trajectory (decimated), with their eigenvalues and numerical ranks.
 * :func:`identifiability`: rank of Σ W̄ᵀW̄ at Θ̂ = Θ over random poses and the null direction
-  against Θ (NOTES erratum 8).
+  against Θ (docs/errata-background.md#erratum-8).
 * :func:`lyapunov`: is the logged V non-increasing?
 """
 from __future__ import annotations
@@ -157,15 +157,36 @@ def identifiability(be: Any, s: Scenario, theta: NDArray[np.float64], n_poses: i
             "null_cos_theta": cos, "W_theta_rel": resid, "spread": spread}
 
 
-def lyapunov(V: NDArray[np.float64], rel: float = 1e-9) -> dict[str, Any]:
-    """Increases of the logged V beyond ``rel``·|V|, the largest relative one, V(0) and V(end)."""
+def lyapunov(V: NDArray[np.float64], rel: float = 1e-2) -> dict[str, Any]:
+    """Increases of the logged V beyond ``rel``·|ΔV| of the previous step plus 64 ulps of |V|
+    (the size of what one integration step can get wrong), the largest one, V(0), V(end)."""
     V = np.asarray(V, float)
     V = V[np.isfinite(V)]
-    if V.size < 2:
-        return {"samples": int(V.size), "increases": 0, "monotone": None}
+    if V.size < 3:
+        return {"samples": int(V.size), "increases": 0, "monotone": None, "rel": rel}
     d = np.diff(V)
-    inc = d > rel * np.abs(V[:-1])
-    relinc = d / np.maximum(np.abs(V[:-1]), 1e-300)
+    tol = rel * np.abs(np.concatenate([[0.0], d[:-1]])) + 64 * np.finfo(float).eps * np.abs(V[:-1])
+    inc = d > tol
     return {"samples": int(V.size), "increases": int(inc.sum()), "monotone": not bool(inc.any()),
-            "max_rel_increase": float(np.max(relinc)), "V0": float(V[0]), "V_end": float(V[-1]),
+            "max_increase": float(max(np.max(d), 0.0)), "V0": float(V[0]), "V_end": float(V[-1]),
             "rel": rel}
+
+
+def adaptation_benefit(be: Any, s: Scenario, adaptive: Mapping[str, NDArray[Any]],
+                       frozen: Mapping[str, NDArray[Any]], theta: NDArray[np.float64]) -> dict[str, Any]:
+    """The adaptive run against the frozen-Θ̂ run of the same scenario: final RMS, worst
+    relative depth-estimate error at the start and the end, and the slowest linearised mode
+    with Θ̂(end) and with the true Θ (calibrated: Π̂ = Π), both at the adaptive run's end."""
+    def depth_err(tr: Mapping[str, NDArray[Any]], i: int) -> float:
+        z, zh = np.asarray(tr["z"][i], float), np.asarray(tr["z_hat"][i], float)
+        return float(np.max(np.abs(zh - z) / z))
+    calibrated = dict(adaptive)
+    calibrated["theta_hat"] = np.tile(np.asarray(theta, float), (len(adaptive["t"]), 1))
+    m_est, m_cal = modes(be, s, adaptive, theta), modes(be, s, calibrated, theta)
+    return {"T": float(adaptive["t"][-1]),
+            "rms_final": {"adaptive": float(adaptive["rms"][-1]), "frozen": float(frozen["rms"][-1])},
+            "depth_err_0": depth_err(adaptive, 0),
+            "depth_err_end": {"adaptive": depth_err(adaptive, -1), "frozen": depth_err(frozen, -1)},
+            "slowest_tau": {"estimated": m_est["slowest_tau"], "calibrated": m_cal["slowest_tau"]},
+            "spread": {"estimated": m_est["spread"], "calibrated": m_cal["spread"]},
+            "stability_number": m_est["stability_number"]}
