@@ -121,7 +121,7 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
         zz = np.repeat(st["z"], 2)
         closed = -k * np.sum((Ph.T @ e) ** 2) - np.sum((alpha / zz - 1) * (Wb @ tt) ** 2)
         worst = max(worst, abs(Vdot - closed) / max(abs(Vdot), abs(closed)))
-    out.append(CheckResult("dV/dt = −k|Π̂ᵀe|² − Σ(α/z_i − 1)(W̄Θ̃)²: α ≥ max z_i suffices",
+    out.append(CheckResult("dV/dt = −k|Π̂ᵀe|² − Σ(α/z_i − 1)(W̄Θ̃)²: α > max z_i suffices",
                            "(27), (44)-(49), Thm 1", cfg, "numeric, 20 random states", worst,
                            worst <= NUMERIC_TOL, "holds (erratum 7)"))
 

@@ -273,6 +273,48 @@ def test_verify_passes_for_more_points(n_points):
     assert f"= {11 + 27 * n_points} of {12 + 27 * n_points}" in r.identity
 
 
+ERRATA = Path(__file__).resolve().parents[2] / "ERRATA.md"
+
+
+def _measured_block() -> tuple[str, list[tuple[str, str, str, str]]]:
+    text = ERRATA.read_text(encoding="utf-8")
+    start = text.index("<!-- measured:")
+    body, block = text[:start], text[start:text.index("-->", start)]
+    lines = [ln.split(" | ") for ln in block.splitlines()[1:] if ln.strip()]
+    return body, [tuple(x.strip() for x in ln) for ln in lines]
+
+
+def test_errata_numbers_match_verify(rows):
+    """Every number ERRATA.md quotes in its measured block comes from today's verify: refuted
+    residuals (≥ 1e-3) to 3 significant digits, round-off residuals to their order of magnitude;
+    each listed number also appears in the text."""
+    body, entries = _measured_block()
+    assert len(entries) >= 20
+    for cfg, ident, method, quoted in entries:
+        hits = [r for r in rows if r["configuration"] == cfg and r["identity"].startswith(ident)
+                and r["method"].startswith(method)]
+        hits = [r for r in hits if r["identity"] == ident] or hits    # exact name first
+        assert len(hits) == 1, (cfg, ident, method, len(hits))
+        got, want = hits[0]["residual"], float(quoted)
+        if want >= 1e-3:
+            assert f"{got:.2e}" == quoted, (ident, cfg, got, quoted)
+        else:
+            assert got < 1e-3 and abs(np.log10(max(got, 1e-17) / max(want, 1e-17))) < 1, (ident, cfg, got, quoted)
+        assert quoted in body, f"{quoted} ({ident}, {cfg}) is listed but not quoted in ERRATA.md"
+
+
+def test_errata_check_catches_a_stale_number(rows, tmp_path, monkeypatch):
+    """Mutation: a stale residual (the 1.77 of an older verify) must fail the comparison."""
+    text = ERRATA.read_text(encoding="utf-8").replace(
+        "camera_in_hand | p̃ = F1 W̄ [Θ̂1ᵀ Θ̃2ᵀ]ᵀ, (38) as printed | numeric | 1.96e+00",
+        "camera_in_hand | p̃ = F1 W̄ [Θ̂1ᵀ Θ̃2ᵀ]ᵀ, (38) as printed | numeric | 1.77e+00")
+    stale = tmp_path / "ERRATA.md"
+    stale.write_text(text, encoding="utf-8")
+    monkeypatch.setattr(sys.modules[__name__], "ERRATA", stale)
+    with pytest.raises(AssertionError):
+        test_errata_numbers_match_verify(rows)
+
+
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum9_sign_branch_rows(rows, name):
     hits = find(rows, name, "Θ → −Θ")
