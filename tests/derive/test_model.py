@@ -80,7 +80,7 @@ def test_time_derivative_symbolic_generic_R_r():
 
 def test_time_derivative_numeric_rotation():
     """At random states with R_r a rotation, against a finite difference along
-    R_r(t) = exp(S(ω)t) R_r, x_r(t) = x_r + v t (base-frame ν, NOTES §1)."""
+    R_r(t) = exp(S(ω)t) R_r, x_r(t) = x_r + v t (base-frame ν, docs/conventions.md#frames-and-jacobian)."""
     s, x, expr, want = _ee_point_expr()
     syms = list(s.R_r) + list(s.x_r) + list(s.nu) + list(x)
     d = se.DenseMatrix(3, 1, [time_derivative(expr[k], s) for k in range(3)])
@@ -180,5 +180,5 @@ def test_B1_block_i_uses_A_ei(models, name):
 
 
 def test_fixed_camera_has_no_printed_rate():
-    """The paper prints no rate for the fixed camera; the engine derives it (NOTES §1)."""
+    """The paper prints no rate for the fixed camera; the engine derives it (docs/conventions.md#fixed-camera)."""
     assert FIXED_CAMERA.printed_rate is None and CAMERA_IN_HAND.printed_rate is not None

@@ -1,6 +1,6 @@
-"""Θ by monomial extraction and merging (eqs. 21, 32-33, 43, Remark 5; NOTES §3).
+"""Θ by monomial extraction and merging (eqs. 21, 32-33, 43, Remark 5; docs/parameterization.md#theta).
 
-Only facts stated by the paper or NOTES §3 are asserted: p = 120 = 12 common + 4 × 27,
+Only facts stated by the paper or docs/parameterization.md are asserted: p = 120 = 12 common + 4 × 27,
 r1 = 26, r2 = 13, W̄ 26 nonzeros a row, W3 24, three zero columns of W3 (the offset inner
 products, erratum 6), and that every Θ name says what the entry is.
 """
