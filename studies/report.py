@@ -118,12 +118,16 @@ class Report:
                           for x in [x.strip(" )")] if x.isdigit()})
         e_rows = [(r.expected.split("(")[-1].rstrip(")"), r.identity, r.equation, r.configuration,
                    r.method, num(r.residual, ".2e"), res(r)) for r in errata]
-        e_text = ("An erratum is a printed form of the paper that `vsgen verify` refutes: the "
-                  "check PASSES when the printed form's residual is large (or the structural "
-                  "count contradicts the paper). Errata covered here: "
+        e_text = ("An erratum row is a check of `vsgen verify` whose expected outcome "
+                  "contradicts a printed form or claim of the paper: it PASSES when the printed "
+                  "form's residual is large, when the structural count is the one found (erratum "
+                  "6 confirms Remark 5 and counts W3's zero columns), or when the excitation "
+                  "conditions of Theorem 1 are measured to fail (erratum 8: λmin of the window "
+                  "integral of Π̂Π̂ᵀ decays as the motion stops; ∫W̄ᵀW̄ has rank p − 1). "
+                  "Errata covered here: "
                   + ", ".join(map(str, covered)) + f". Measured now ({seconds:.1f} s, "
                   f"{self.cfg.verify_states} random states per numeric check).\n\n"
-                  + table(("erratum", "printed form refuted", "eq.", "configuration", "method",
+                  + table(("erratum", "check", "eq.", "configuration", "method",
                            "residual", "result"), e_rows))
         n_fail = sum(not r.passed for r in results)
         i_rows = [(r.identity, r.equation, r.configuration, r.method, num(r.residual, ".2e"),
@@ -244,7 +248,8 @@ class Report:
         return ("Rich excitation: random poses q_d + N(0, " + f"{spread:g}²) rad per joint with "
                 "every true depth ≥ 5 cm, W̄ at Θ̂ = Θ (so p̂ = p), stacked and column-normalised; "
                 "rank by SVD. A null direction parallel to Θ means p cannot tell Θ from cΘ: "
-                "condition (51) can never hold and Θ̃ → 0 is impossible (erratum 8).\n\n"
+                "condition (51) can never hold, and Θ̃ → 0 cannot be guaranteed: Θ is "
+                "identifiable only up to scale and sign (erratum 8).\n\n"
                 + table(("scenario", "poses", "rank Σ W̄ᵀW̄", "σ_min", "next σ", "gap",
                          "abs cos(null, Θ)", "‖W̄Θ‖/(‖W̄‖‖Θ‖)"), identifiability_rows(res)))
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("distributed")
+pytestmark = pytest.mark.e2e
 
 from vsgen.studies.report import SECTIONS, report_main  # noqa: E402
 
@@ -43,6 +44,9 @@ def test_quick_report_content_is_measured(report):
         assert sec(2).count(law) == 2  # S1 and S2
     for claim in ("‖e(t)‖ → 0", "‖Θ̃(t)‖ → 0", "PE (50)", "PE (51)", "V non-increasing"):
         assert claim in sec(3)
+    claims = sec(3).split("### 4.1")[0]
+    assert "| holds |" not in claims and "not shown" in claims     # limit claims over [0, T]
+    assert "### 4.5 What adaptation buys" in sec(3) and sec(3).count("- S") >= 2
     assert "119 of 120" in sec(4)  # Θ is identifiable only up to scale
     assert (out / "montecarlo" / "results.csv").read_text().count("\n") == 5  # header + 4 runs
 
