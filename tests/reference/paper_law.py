@@ -15,8 +15,8 @@ entries of Θ; every matrix the law needs is then recovered from its defining pr
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

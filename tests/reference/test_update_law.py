@@ -8,13 +8,10 @@ and the runtime would not survive this test.
 """
 from __future__ import annotations
 
-import ctypes as ct
-
 import numpy as np
 import pytest
-
-from vsgen.runtime.backends import load_backend
 from vsgen.runtime.backends import closed_loop as closed_loop_module
+from vsgen.runtime.backends import load_backend
 from vsgen.runtime.backends.base import ClosedLoopState
 from vsgen.runtime.model.kinematics import PUMA560
 
