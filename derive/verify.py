@@ -164,15 +164,15 @@ def excitation_check(m: Model, ev: Evaluator, states, motion: str = "regulation"
     """(50) along a motion that stops: λmin of ∫Π̂Π̂ᵀ over a sliding window decays to 0.
 
     The pose converges to a goal along a decaying multi-frequency motion (envelope e^{-t},
-    12 s, one window = 1 s);
-    p_d is the image at the goal and Θ̂ is fixed. While the camera moves, Π̂ changes and the
+    12 s, one window = 1 s); p_d is the image at the goal and Θ̂ is fixed. While the camera moves, Π̂ changes and the
     window integral has full rank 2N; once it stops, the integrand is one matrix of rank ≤ 6.
     ``motion="persistent"`` keeps the motion going (a test shows the row then fails).
     """
     first, last = window_lambda_min(m, ev, states, motion)
     ratio = last / first
+    kind = "converging" if motion == "regulation" else "persistent"
     return CheckResult(f"λmin/λmax of ∫_window Π̂Π̂ᵀ ({2 * m.n_points}×{2 * m.n_points}) along a "
-                       f"converging motion: {first:.2e} (first 1 s) → {last:.2e} (last 1 s)",
+                       f"{kind} motion: {first:.2e} (first 1 s) → {last:.2e} (last 1 s)",
                        "(50)", m.config.name, f"numeric, {motion} trajectory, 12 s",
                        ratio, ratio < PE_DECAY, "fails (erratum 8)")
 
@@ -185,7 +185,7 @@ def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation
     Pi_hat = m.Pi_nu_of(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
     R_d, x_d = st0["R_r"], st0["x_r"]
     d_rot, d_pos = np.array([0.30, -0.25, 0.35]), np.array([0.10, 0.08, -0.12])
-    idx = {k: ev.symbols.index(getattr(m.s, k)[0]) for k in ("p", "p_d", "p_hat")}
+    idx = {k: ev.symbols.index(getattr(m.s, k)[0]) for k in ("p_d", "p_hat")}
     goal = sample_state(m, ev, np.random.default_rng(0), physical=phys, R_r=R_d, x_r=x_d,
                         nu=np.zeros(6))
     times = np.arange(0.0, duration + dt / 2, dt)
