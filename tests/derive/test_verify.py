@@ -186,7 +186,8 @@ def test_erratum7_lyapunov_row(rows, name):
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum7_alpha_max_z_suffices(models, name):
     """V̇ along (27), (44), (48) from the definitions: ≤ −k|Π̂ᵀe|² with α = max z; with
-    α < min z and e = 0 it is positive, so α ≥ max z is the bound the proof needs."""
+    α < min z and e = 0 it is positive, so max z is the threshold (V̇ ≤ 0 at α = max z; the
+    conclusions W̄Θ̃ → 0 need α > max z strictly)."""
     m = models[name]
     n, p = m.n_points, m.p
     ev = Evaluator(m)
