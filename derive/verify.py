@@ -206,7 +206,7 @@ def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation
     lam = []
     for block in (integrand[:per_window], integrand[-per_window:]):
         w = np.linalg.eigvalsh(np.sum(block, axis=0) * dt)
-        lam.append(w[0] / w[-1])
+        lam.append(max(w[0], 0.0) / w[-1])     # a round-off negative λmin is 0
     return lam[0], lam[1]
 
 

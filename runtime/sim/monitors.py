@@ -26,7 +26,8 @@ order)
   * ``stalled`` (does not stop): |u|∞ < ``stall_u`` continuously for more than ``stall_time``
     while the RMS error is above ``tol_px``.
   * ``v_increase``: V(t+dt) − V(t) > ``v_step_rel``·|V(t) − V(t−dt)| + ``v_ulps``·eps·|V(t)|
-    (counted; first time, largest absolute and relative increase reported). The tolerance is
+    (counted; first time and largest relative counted increase reported, and
+    ``v_max_increase``, the largest one-step rise of V whether counted or not). The tolerance is
     the size of what the integrator can get wrong in one step: a fraction of the step's own
     change (RK4's local error at the stability numbers of these runs is far below 1 % of
     the increment) plus the round-off of evaluating V. A tolerance relative to |V| alone
@@ -259,10 +260,11 @@ class HealthMonitor:
             Vp = self._V_prev
             tol = (th.v_step_rel * abs(self._dV_prev) + th.v_ulps * np.finfo(float).eps * abs(Vp)
                    if Vp is not None else 0.0)
+            if Vp is not None:      # the largest one-step rise, counted or not
+                self.v_max_increase = max(self.v_max_increase, V - Vp)
             if Vp is not None and V - Vp > tol:
                 rel = (V - Vp) / abs(Vp) if Vp != 0 else math.inf
                 self.v_increases += 1
-                self.v_max_increase = max(self.v_max_increase, V - Vp)
                 self.v_max_rel_increase = max(self.v_max_rel_increase, rel)
                 if self.v_first_increase is None:
                     self.v_first_increase = t

@@ -30,4 +30,5 @@ def test_round_off_is_not_an_increase():
     V = list(10.0 - 1e-3 * np.arange(200))
     V.append(V[-1] + 5e-6)          # 0.5 % of the previous step
     m = _run(V)
-    assert m.v_increases == 0 and m.summary()["v_max_increase"] == 0.0
+    assert m.v_increases == 0
+    assert m.summary()["v_max_increase"] == V[-1] - V[-2]     # reported, though not counted
