@@ -39,6 +39,7 @@ def test_too_few_points_rejected(name, n):
 
 # --- N >= 4 points without new code --------------------------------------------------------
 
+@pytest.mark.integration
 @pytest.mark.parametrize("n", [5, 6])
 def test_more_points_need_no_new_code(n):
     m = Model(CAMERA_IN_HAND, n)
@@ -50,8 +51,9 @@ def test_more_points_need_no_new_code(n):
     results = verify.check_model(m, n_states=5)
     failed = [(r.identity, r.method, r.residual) for r in results if not r.passed]
     assert not failed
-    # the 2N×2N Π̂Π̂ᵀ row and the W3 count row are there for N points
-    assert any(r.identity.startswith(f"Π̂Π̂ᵀ is {2 * n}×{2 * n}") for r in results)
+    # the 2N×2N excitation row, the rank row (p − 1) and the W3 count row are there for N points
+    assert any(r.identity.startswith(f"λmin/λmax of ∫_window Π̂Π̂ᵀ ({2 * n}×{2 * n})") for r in results)
+    assert any(r.identity.startswith(f"rank ∫W̄ᵀW̄ = {m.p - 1} of {m.p}") for r in results)
     assert any(f"of p = {m.p} entries" in r.identity for r in results)
     fd = verify.finite_difference_check(m, n_configs=3)
     assert fd.passed, fd.residual

@@ -263,17 +263,6 @@ def test_erratum8_rank_row_fails_when_motion_is_too_poor(sampled, name):
     assert not verify.identifiability_check(m, ev, states[0], rng, n_poses=3).passed
 
 
-@pytest.mark.integration
-@pytest.mark.parametrize("n_points", [5, 6])
-def test_verify_passes_for_more_points(n_points):
-    """The rank and excitation rows hold for N ≠ 4 (the rank is p − 1 = 27N + 11)."""
-    results, _ = verify.run(["camera_in_hand"], n_points=n_points)
-    failed = [r.identity for r in results if not r.passed]
-    assert not failed, failed
-    (r,) = [r for r in results if r.identity.startswith("rank ∫W̄ᵀW̄")]
-    assert f"= {11 + 27 * n_points} of {12 + 27 * n_points}" in r.identity
-
-
 ERRATA = Path(__file__).resolve().parents[2] / "ERRATA.md"
 
 
