@@ -29,7 +29,8 @@ import numpy as np
 from vsgen.studies import report_theory as rt
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder
-from vsgen.studies.report_md import identifiability_rows, num, table, theorem_section
+from vsgen.studies.report_md import (adaptation_section, identifiability_rows, num, table,
+                                     theorem_section)
 
 __all__ = ["report_main", "SECTIONS", "Settings"]
 
@@ -117,12 +118,16 @@ class Report:
                           for x in [x.strip(" )")] if x.isdigit()})
         e_rows = [(r.expected.split("(")[-1].rstrip(")"), r.identity, r.equation, r.configuration,
                    r.method, num(r.residual, ".2e"), res(r)) for r in errata]
-        e_text = ("An erratum is a printed form of the paper that `vsgen verify` refutes: the "
-                  "check PASSES when the printed form's residual is large (or the structural "
-                  "count contradicts the paper). Errata covered here: "
+        e_text = ("An erratum row is a check of `vsgen verify` whose expected outcome "
+                  "contradicts a printed form or claim of the paper: it PASSES when the printed "
+                  "form's residual is large, when the structural count is the one found (erratum "
+                  "6 confirms Remark 5 and counts W3's zero columns), or when the excitation "
+                  "conditions of Theorem 1 are measured to fail (erratum 8: λmin of the window "
+                  "integral of Π̂Π̂ᵀ decays as the motion stops; ∫W̄ᵀW̄ has rank p − 1). "
+                  "Errata covered here: "
                   + ", ".join(map(str, covered)) + f". Measured now ({seconds:.1f} s, "
                   f"{self.cfg.verify_states} random states per numeric check).\n\n"
-                  + table(("erratum", "printed form refuted", "eq.", "configuration", "method",
+                  + table(("erratum", "check", "eq.", "configuration", "method",
                            "residual", "result"), e_rows))
         n_fail = sum(not r.passed for r in results)
         i_rows = [(r.identity, r.equation, r.configuration, r.method, num(r.residual, ".2e"),
@@ -213,7 +218,23 @@ class Report:
         ax.set_title(f"S1: V − min V (V from {tr['V'][0]:.6g} to {tr['V'][-1]:.6g})")
         path, figs["lyapunov"] = self.fig("lyapunov.png")
         _save(fig, path)
-        return theorem_section("S1", r.summary, modes, resid, pe, lyap, figs)
+        text = theorem_section("S1", r.summary, modes, resid, pe, lyap, figs)
+        return text + "\n" + adaptation_section(self.adaptation())
+
+    def adaptation(self) -> dict[str, dict]:
+        """S1 and S2: the adaptive run against the frozen-Θ̂ run (run here if section 3 did not)."""
+        from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
+        out = {}
+        for name in ("S1", "S2"):
+            s = self.scenario(name)
+            be = self.backend(s.configuration)
+            for law in ("adaptive", "transpose_frozen"):
+                if (name, law) not in self.runs:
+                    self.runs[(name, law)] = simulate(s, backend=be, controller=law)
+            theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
+            out[name] = rt.adaptation_benefit(be, s, self.runs[(name, "adaptive")].trajectory,
+                                              self.runs[(name, "transpose_frozen")].trajectory, theta)
+        return out
 
     # ------------------------------------------------------------ 5
     def identifiability(self) -> str:
@@ -227,7 +248,8 @@ class Report:
         return ("Rich excitation: random poses q_d + N(0, " + f"{spread:g}²) rad per joint with "
                 "every true depth ≥ 5 cm, W̄ at Θ̂ = Θ (so p̂ = p), stacked and column-normalised; "
                 "rank by SVD. A null direction parallel to Θ means p cannot tell Θ from cΘ: "
-                "condition (51) can never hold and Θ̃ → 0 is impossible (erratum 8).\n\n"
+                "condition (51) can never hold, and Θ̃ → 0 cannot be guaranteed: Θ is "
+                "identifiable only up to scale and sign (erratum 8).\n\n"
                 + table(("scenario", "poses", "rank Σ W̄ᵀW̄", "σ_min", "next σ", "gap",
                          "abs cos(null, Θ)", "‖W̄Θ‖/(‖W̄‖‖Θ‖)"), identifiability_rows(res)))
 

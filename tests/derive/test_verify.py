@@ -186,7 +186,8 @@ def test_erratum7_lyapunov_row(rows, name):
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum7_alpha_max_z_suffices(models, name):
     """V̇ along (27), (44), (48) from the definitions: ≤ −k|Π̂ᵀe|² with α = max z; with
-    α < min z and e = 0 it is positive, so α ≥ max z is the bound the proof needs."""
+    α < min z and e = 0 it is positive, so max z is the threshold (V̇ ≤ 0 at α = max z; the
+    conclusions W̄Θ̃ → 0 need α > max z strictly)."""
     m = models[name]
     n, p = m.n_points, m.p
     ev = Evaluator(m)
@@ -229,10 +230,79 @@ def test_erratum7_alpha_max_z_suffices(models, name):
 def test_erratum8_rank_rows(rows, name):
     (r,) = find(rows, name, "rank ∫W̄ᵀW̄ = 119 of 120", "numeric")
     assert r["expected"] == "fails (erratum 8)" and r["passed"]
-    (r,) = find(rows, name, "Π̂Π̂ᵀ is 8×8 of rank", "numeric")
-    assert r["expected"] == "fails (erratum 8)" and r["passed"] and r["residual"] <= 6
+    (r,) = find(rows, name, "λmin/λmax of ∫_window Π̂Π̂ᵀ (8×8)", "regulation trajectory")
+    assert r["expected"] == "fails (erratum 8)" and r["passed"] and r["residual"] < verify.PE_DECAY
     for r in find(rows, name, "W̄(p̂) Θ̂ = 0"):
         assert r["passed"]
+
+
+@pytest.fixture(scope="module")
+def sampled(models):
+    out = {}
+    for name, m in models.items():
+        ev = Evaluator(m)
+        rng = np.random.default_rng(0)
+        out[name] = (m, ev, [sample_state(m, ev, rng) for _ in range(5)], rng)
+    return out
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum8_excitation_row_flips_under_persistent_motion(sampled, name):
+    """Mutation: a motion that never stops keeps λmin of the window integral away from 0, so
+    the 'expected failure of (50)' row must fail; the regulation motion makes it pass."""
+    m, ev, states, _ = sampled[name]
+    assert verify.excitation_check(m, ev, states, "regulation").passed
+    moving = verify.excitation_check(m, ev, states, "persistent")
+    assert not moving.passed and moving.residual > 0.1
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_erratum8_rank_row_fails_when_motion_is_too_poor(sampled, name):
+    """Mutation: three poses give 3·2N = 24 rows < p − 1, so the rank row must fail."""
+    m, ev, states, rng = sampled[name]
+    assert not verify.identifiability_check(m, ev, states[0], rng, n_poses=3).passed
+
+
+ERRATA = Path(__file__).resolve().parents[2] / "ERRATA.md"
+
+
+def _measured_block() -> tuple[str, list[tuple[str, str, str, str]]]:
+    text = ERRATA.read_text(encoding="utf-8")
+    start = text.index("<!-- measured:")
+    body, block = text[:start], text[start:text.index("-->", start)]
+    lines = [ln.split(" | ") for ln in block.splitlines()[1:] if ln.strip()]
+    return body, [tuple(x.strip() for x in ln) for ln in lines]
+
+
+def test_errata_numbers_match_verify(rows):
+    """Every number ERRATA.md quotes in its measured block comes from today's verify: refuted
+    residuals (≥ 1e-3) to 3 significant digits, round-off residuals to their order of magnitude;
+    each listed number also appears in the text."""
+    body, entries = _measured_block()
+    assert len(entries) >= 20
+    for cfg, ident, method, quoted in entries:
+        hits = [r for r in rows if r["configuration"] == cfg and r["identity"].startswith(ident)
+                and r["method"].startswith(method)]
+        hits = [r for r in hits if r["identity"] == ident] or hits    # exact name first
+        assert len(hits) == 1, (cfg, ident, method, len(hits))
+        got, want = hits[0]["residual"], float(quoted)
+        if want >= 1e-3:
+            assert f"{got:.2e}" == quoted, (ident, cfg, got, quoted)
+        else:
+            assert got < 1e-3 and abs(np.log10(max(got, 1e-17) / max(want, 1e-17))) < 1, (ident, cfg, got, quoted)
+        assert quoted in body, f"{quoted} ({ident}, {cfg}) is listed but not quoted in ERRATA.md"
+
+
+def test_errata_check_catches_a_stale_number(rows, tmp_path, monkeypatch):
+    """Mutation: a stale residual (the 1.77 of an older verify) must fail the comparison."""
+    text = ERRATA.read_text(encoding="utf-8").replace(
+        "camera_in_hand | p̃ = F1 W̄ [Θ̂1ᵀ Θ̃2ᵀ]ᵀ, (38) as printed | numeric | 1.96e+00",
+        "camera_in_hand | p̃ = F1 W̄ [Θ̂1ᵀ Θ̃2ᵀ]ᵀ, (38) as printed | numeric | 1.77e+00")
+    stale = tmp_path / "ERRATA.md"
+    stale.write_text(text, encoding="utf-8")
+    monkeypatch.setattr(sys.modules[__name__], "ERRATA", stale)
+    with pytest.raises(AssertionError):
+        test_errata_numbers_match_verify(rows)
 
 
 @pytest.mark.parametrize("name", CONFIG_NAMES)
