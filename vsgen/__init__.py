@@ -8,7 +8,7 @@ symbolic engine)::
     result = vsgen.simulate("S1")            # a SimResult
     result.summary["status"]
 
-See :mod:`vsgen.api` for the functions and the README's "Python API" section.
+See :mod:`vsgen.api` for the functions and ``docs/python-api.md``.
 """
 from __future__ import annotations
 
@@ -20,16 +20,18 @@ try:
 except _metadata.PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["__version__", "simulate", "load_scenario", "scenarios", "load_run", "SimResult",
-           "VsgenError"]
-_API = {"simulate", "load_scenario", "scenarios", "load_run", "SimResult"}
+__all__ = ["__version__", "simulate", "load_scenario", "scenarios", "load_run", "figures",
+           "SimResult", "Scenario", "VsgenError", "FieldError"]
+_API = {"simulate", "load_scenario", "scenarios", "load_run", "figures", "SimResult", "Scenario"}
+_ERRORS = {"VsgenError", "FieldError"}
 
 
 def __getattr__(name: str) -> Any:
+    """The API names, imported on first use (PEP 562)."""
     if name in _API:
         from vsgen import api
         return getattr(api, name)
-    if name == "VsgenError":
-        from vsgen.errors import VsgenError
-        return VsgenError
+    if name in _ERRORS:
+        from vsgen import errors
+        return getattr(errors, name)
     raise AttributeError(f"module 'vsgen' has no attribute {name!r}")

@@ -180,7 +180,7 @@ def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[st
         if not any(math.isfinite(v) for v in traj["V"].tolist()):
             traj.pop("V")
         info = {"p_d": s.p_d, "width": s.width, "height": s.height, "events": result.events,
-                "title": f"{s.name} {result.law}"}
+                "title": f"{s.name} {result.law}", "scenario": s}
         try:
             write_figures(traj, info, rf.partial_path)
         except Exception as e:  # noqa: BLE001 (a plotting failure must not lose the run)

@@ -32,3 +32,15 @@ class SimResult:
     def success(self) -> bool:
         """True only for ``converged`` and ``ok``."""
         return self.status in SUCCESS
+
+    def to_dataframe(self) -> Any:
+        """The trajectory as a ``pandas.DataFrame`` (one row per sample; needs the ``frames``
+        extra); see :func:`vsgen.runtime.io.frames.to_dataframe` for the columns and units."""
+        from vsgen.runtime.io.frames import to_dataframe  # noqa: PLC0415 (pandas on demand)
+        return to_dataframe(self)
+
+    def to_xarray(self) -> Any:
+        """The trajectory as an ``xarray.Dataset`` (dimensions time, joint, point, param; needs
+        the ``frames`` extra); see :func:`vsgen.runtime.io.frames.to_xarray`."""
+        from vsgen.runtime.io.frames import to_xarray  # noqa: PLC0415 (xarray on demand)
+        return to_xarray(self)

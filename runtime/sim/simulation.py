@@ -217,7 +217,7 @@ class Simulation:
         }
         bar = None
         if progress:
-            from tqdm import tqdm  # noqa: PLC0415
+            from tqdm.auto import tqdm  # noqa: PLC0415 (a widget in notebooks)
             bar = tqdm(total=n, unit="step", desc=f"{s.name} {self.law}", dynamic_ncols=True,
                        mininterval=0.25, leave=False)
         done = [0]
