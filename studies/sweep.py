@@ -1,4 +1,4 @@
-"""``vsgen sweep``: a resumable Monte Carlo campaign over a scenario, run on Dask distributed.
+"""``vsgen sweep``: a resumable Monte Carlo campaign over a scenario, on Dask or local processes.
 
 ``vsgen sweep S1 --runs 500 --seed 1 [--vary field=dist ...] [--file sweep.toml] [--out DIR]
 [--workers N] [--scheduler tcp://host:8786] [--backend c] [--T 10]``
@@ -7,7 +7,9 @@ Everything is checked before any run: the distributions, every sampled row (each
 with ``with_overrides`` and the first invalid one is reported with its field and run index),
 the output folder and the scheduler (connected with a short timeout). Runs go to a
 ``LocalCluster(processes=True, threads_per_worker=1)`` on the local cores, or to an existing
-cluster with ``--scheduler``; each task is :func:`vsgen.studies.sweep_run.run_one` of one row.
+cluster with ``--scheduler`` (both need the ``sweep`` extra); without Dask they go to local
+worker processes (:mod:`vsgen.studies.sweep_exec`, which also says what happens when a worker
+dies). Each task is :func:`vsgen.studies.sweep_run.run_one` of one row.
 
 The campaign folder holds ``campaign.json`` (the spec), ``results.jsonl`` (the journal, one line
 per finished run, appended as runs complete), and, at the end, ``results.csv`` (and
@@ -21,23 +23,21 @@ import argparse
 import contextlib
 import fcntl
 import json
-import logging
 import os
 import sys
 import time
-from concurrent.futures import CancelledError
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
 from vsgen.runtime.scenario import ScenarioError
+from vsgen.studies.sweep_exec import open_runner
 from vsgen.studies.sweep_figures import statistics, write_figures
 from vsgen.studies.sweep_run import Journal, have_parquet, run_one, write_tables
 from vsgen.studies.sweep_spec import Campaign, SweepError, build_campaign, load_sweep_file
 
-__all__ = ["sweep_main", "run_campaign", "CampaignResult", "check_folder", "dask_client",
-           "CONNECT_TIMEOUT"]
+__all__ = ["sweep_main", "run_campaign", "CampaignResult", "check_folder", "CONNECT_TIMEOUT"]
 
 CONNECT_TIMEOUT = 5.0
 SPEC_FILE, JOURNAL_FILE, SUMMARY_FILE, LOCK_FILE = ("campaign.json", "results.jsonl",
@@ -118,39 +118,6 @@ def _write_json(path: Path, obj: Any) -> None:
         fh.write((json.dumps(to_jsonable(obj), indent=2, sort_keys=True) + "\n").encode())
 
 
-# ---------------------------------------------------------------- dask
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None,
-                timeout: float = CONNECT_TIMEOUT) -> Iterator[Any]:
-    """A Client on ``scheduler`` or on a fresh process LocalCluster of ``workers`` processes."""
-    try:
-        from distributed import Client, LocalCluster  # noqa: PLC0415
-    except ImportError:
-        raise SweepError("--scheduler", "dask.distributed is not installed: "
-                                        "pip install 'vsgen[sweep]'") from None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout=timeout)
-        except (OSError, TimeoutError, ValueError) as e:
-            raise SweepError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r} "
-                                            f"within {timeout:g} s: {e}") from None
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", host="127.0.0.1",
-                           silence_logs=logging.ERROR)
-    client = Client(cluster)
-    try:
-        yield client
-    finally:
-        client.close()
-        cluster.close()
-
-
 # ---------------------------------------------------------------- the campaign loop
 def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
             new_runs: int, wall: float, complete: bool, extra: dict[str, Any]) -> CampaignResult:
@@ -168,10 +135,20 @@ def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
     return CampaignResult(out, recs, stats, new_runs, wall, complete, files)
 
 
+def _error_record(campaign: Campaign, i: int, reason: str) -> dict[str, Any]:
+    row = campaign.rows[i]
+    return {"index": i, "seed": row["seed"], "values": row["values"], "status": "error",
+            "error": reason[:2000]}
+
+
 def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str | None = None,
                  workers: int | None = None, progress: bool = True,
-                 timeout: float = CONNECT_TIMEOUT) -> CampaignResult:
-    """Run (or continue) ``campaign`` into the folder ``out``; see the module docstring."""
+                 timeout: float = CONNECT_TIMEOUT, use_dask: bool | None = None,
+                 task: Callable[[dict[str, Any]], dict[str, Any]] = run_one) -> CampaignResult:
+    """Run (or continue) ``campaign`` into the folder ``out``; see the module docstring.
+
+    ``use_dask`` None: Dask when installed, else local worker processes; ``task`` is the
+    function each worker runs on a row (:func:`run_one`; tests pass a faulty one)."""
     out = Path(out)
     done = check_folder(out, campaign)
     todo = [i for i in range(campaign.runs) if i not in done]
@@ -189,40 +166,32 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
         locked = out.is_dir()
         if locked:  # an existing folder: refuse a concurrent sweep before starting anything
             stack.enter_context(_locked(out))
-        client = stack.enter_context(dask_client(scheduler, workers, timeout)) if todo else None
+        runner = stack.enter_context(open_runner(scheduler, workers, timeout, use_dask)) \
+            if todo else None
         out.mkdir(parents=True, exist_ok=True)
         if not locked:
             stack.enter_context(_locked(out))
         _write_json(out / SPEC_FILE, campaign.spec())
         journal = Journal(out / JOURNAL_FILE)
         stack.callback(journal.close)
-        if client is None:
+        if runner is None:
             return _finish(campaign, out, records, 0, 0.0, True, extra)
-        extra["workers"] = len(client.scheduler_info().get("workers", {}))
-        from distributed import as_completed  # noqa: PLC0415
-        from tqdm import tqdm  # noqa: PLC0415
+        extra.update(workers=runner.workers, executor=runner.name)
+        from tqdm.auto import tqdm  # noqa: PLC0415
         ok = sum(1 for i in range(campaign.runs) if records.get(i, {}).get("status")
                  in ("converged", "ok"))
         bar = tqdm(total=campaign.runs, initial=len(done), unit="run", dynamic_ncols=True,
                    desc=f"sweep {campaign.spec()['scenario']}", disable=not progress,
                    mininterval=0.5)
         stack.callback(bar.close)
-        futures = client.map(run_one, [campaign.task(i) for i in todo], pure=False)
-        index = {f.key: i for f, i in zip(futures, todo)}
         complete = False
         try:
-            for fut in as_completed(futures):
-                i = index[fut.key]
-                try:
-                    rec = fut.result()
-                except (CancelledError, OSError) as e:  # the cluster, not the run, failed
-                    raise SweepError("--scheduler", f"lost the Dask cluster ({type(e).__name__}: "
-                                     f"{e}); finished runs are kept in {out}: run the same "
-                                     "command again to continue") from None
-                except Exception as e:  # noqa: BLE001 (the run killed its worker: an error row)
-                    row = campaign.rows[i]
-                    rec = {"index": i, "seed": row["seed"], "values": row["values"],
-                           "status": "error", "error": f"{type(e).__name__}: {e}"[:2000]}
+            results = stack.enter_context(contextlib.closing(runner.results(
+                [(i, campaign.task(i)) for i in todo], task,
+                lambda i, why: _error_record(campaign, i, why))))
+            for i, rec in results:
+                if i in records:                     # never journal a run twice
+                    continue
                 journal.append(rec)
                 records[i] = rec
                 new += 1
@@ -231,9 +200,6 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
                 bar.set_postfix_str(f"success {100.0 * ok / n:.1f}% ({ok}/{n})", refresh=False)
                 bar.update(1)
             complete = True
-        except KeyboardInterrupt:
-            client.cancel(futures)
-            raise
         finally:
             wall = time.perf_counter() - t0
             if not complete:
@@ -245,7 +211,8 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
 # ---------------------------------------------------------------- command line
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="vsgen sweep", description="Resumable Monte Carlo campaign over a scenario, on Dask.",
+        prog="vsgen sweep", description="Resumable Monte Carlo campaign over a scenario, on Dask "
+        "(pip install 'vsgen[sweep]') or, without it, on local worker processes.",
         epilog="Distributions: uniform(a,b), normal(mean,std), loguniform(a,b), randint(a,b), "
                "choice(x,y,...), or a constant. Example: --vary estimate.R_c_angle_deg="
                "uniform(0,60) --vary start.q0.5=normal(0.25,0.1) --vary controller.k="
@@ -261,7 +228,7 @@ def _parser() -> argparse.ArgumentParser:
                                   "an existing campaign folder is continued")
     ap.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     ap.add_argument("--scheduler", help="address of an existing Dask scheduler, "
-                                        "e.g. tcp://host:8786")
+                                        "e.g. tcp://host:8786 (needs vsgen[sweep])")
     ap.add_argument("--timeout", type=float, default=CONNECT_TIMEOUT,
                     help=f"seconds to reach the scheduler (default {CONNECT_TIMEOUT:g})")
     ap.add_argument("--backend", choices=("c", "casadi", "numpy"), help="default c")

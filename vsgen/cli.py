@@ -13,6 +13,7 @@ COMMANDS = {
     "verify": ("vsgen.derive.cli", "verify_main", "prove and check every identity of the paper"),
     "simulate": ("vsgen.runtime.io.simulate_cli", "simulate_main", "run a scenario in closed loop"),
     "scenario": ("vsgen.runtime.io.simulate_cli", "scenario_main", "print a built-in scenario as TOML"),
+    "plot": ("vsgen.runtime.io.plot_cli", "plot_main", "redraw every figure of a run folder"),
     "bench": ("vsgen.studies.bench", "bench_main", "measure every performance figure"),
     "sweep": ("vsgen.studies.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
     "report": ("vsgen.studies.report", "report_main", "reproduction report of the paper's claims"),

@@ -1,0 +1,63 @@
+"""``vsgen plot RUN_FOLDER [--out DIR]``: redraw every figure of a run folder.
+
+Reads the folder's ``trajectory.npz``, ``summary.json`` and ``scenario.json``
+(:func:`~vsgen.runtime.io.run_files.load_run`) and writes the figures of
+:func:`~vsgen.runtime.io.plots.write_figures` into ``--out`` (default: the run folder itself).
+A folder that is not a run folder: one line on stderr, exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence, TextIO
+
+from vsgen.errors import OutputError, UsageError
+
+__all__ = ["plot_main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
+
+
+def _parser() -> _Parser:
+    p = _Parser(prog="vsgen plot", description="Redraw every figure of a run folder written "
+                "by `vsgen simulate`.")
+    p.add_argument("folder", help="a run folder (trajectory.npz, summary.json, scenario.json)")
+    p.add_argument("--out", default=None, help="where to write the PNGs (default: the run folder)")
+    return p
+
+
+def plot_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
+              stderr: TextIO | None = None) -> int:
+    """``vsgen plot``; returns the exit code (0 written, 2 bad folder or usage)."""
+    out, err = stdout or sys.stdout, stderr or sys.stderr
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser()
+    if any(a in ("-h", "--help") for a in argv):
+        out.write(parser.format_help())
+        return 0
+    try:
+        args = parser.parse_args(argv)
+        from vsgen.runtime.io.run_files import load_run  # noqa: PLC0415
+        result = load_run(args.folder)
+        target = Path(args.out) if args.out else Path(args.folder)
+        if target.exists() and not target.is_dir():
+            raise OutputError(target, "exists and is not a folder")
+        from vsgen.runtime.io.plots import run_info, write_figures  # noqa: PLC0415
+        traj, info = run_info(result)
+        try:
+            paths = write_figures(traj, info, target)
+        except OSError as e:
+            raise OutputError(target, f"cannot write the figures ({e.strerror or e})") from None
+    except UsageError as e:
+        err.write(f"vsgen plot: {e}\n")
+        return 2
+    except OutputError as e:
+        err.write(f"vsgen plot: {e}\n")
+        return 2
+    out.write(f"vsgen plot: wrote {len(paths)} figures to {target}: "
+              + ", ".join(p.name for p in paths) + "\n")
+    return 0

@@ -1,0 +1,192 @@
+"""Where the runs of a campaign execute: Dask (a local cluster, or ``--scheduler``) or, when
+Dask is not installed, a pool of local worker processes (``concurrent.futures``).
+
+Both yield each run exactly once, as ``(index, record)``, whatever happens to the workers:
+
+* Dask retries a task whose worker died (the scheduler's ``allowed-failures``, 3 by default)
+  and then raises ``KilledWorker``: the run is recorded as ``error`` with that reason.
+* The process pool breaks as a whole when a worker process dies (``BrokenProcessPool``): the
+  runs in flight are put aside, the pool is rebuilt, and each suspect is run again ALONE, so a
+  run that kills its worker every time is recorded as ``error`` after :data:`MAX_ATTEMPTS`
+  tries while its neighbours are not blamed.
+
+A lost Dask cluster (scheduler gone) ends the campaign with a :class:`SweepError` saying that
+the finished runs are kept; the journal makes the next invocation continue.
+"""
+from __future__ import annotations
+
+import collections
+import contextlib
+import logging
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from vsgen.studies.sweep_spec import SweepError
+
+__all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "MAX_ATTEMPTS",
+           "SWEEP_EXTRA"]
+
+MAX_ATTEMPTS = 3
+SWEEP_EXTRA = "vsgen[sweep]"
+Task = dict[str, Any]
+Record = dict[str, Any]
+Failed = Callable[[int, str], Record]
+
+
+def have_dask() -> bool:
+    """True when ``dask.distributed`` imports."""
+    try:
+        import distributed  # noqa: F401, PLC0415
+    except ImportError:
+        return False
+    return True
+
+
+class Runner:
+    """Runs tasks and yields ``(index, record)`` once per index, in completion order."""
+
+    name = "runner"
+    workers = 0
+
+    def results(self, tasks: Sequence[tuple[int, Task]], fn: Callable[[Task], Record],
+                failed: Failed) -> Iterator[tuple[int, Record]]:
+        raise NotImplementedError
+
+
+class DaskRunner(Runner):
+    """Tasks on a Dask client (a fresh process LocalCluster or an existing scheduler)."""
+
+    def __init__(self, client: Any, name: str) -> None:
+        self.client, self.name = client, name
+        self.workers = len(client.scheduler_info().get("workers", {}))
+
+    def results(self, tasks: Sequence[tuple[int, Task]], fn: Callable[[Task], Record],
+                failed: Failed) -> Iterator[tuple[int, Record]]:
+        from distributed import as_completed  # noqa: PLC0415
+        futures = self.client.map(fn, [t for _, t in tasks], pure=False)
+        index = {f.key: i for f, (i, _) in zip(futures, tasks)}
+        try:
+            for fut in as_completed(futures):
+                i = index[fut.key]
+                try:
+                    rec = fut.result()
+                except (CancelledError, OSError) as e:  # the cluster, not the run, failed
+                    raise SweepError("--scheduler", f"lost the Dask cluster ({type(e).__name__}: "
+                                     f"{e}); finished runs are kept: run the same command again "
+                                     "to continue") from None
+                except Exception as e:  # noqa: BLE001 (e.g. KilledWorker: the run's own failure)
+                    rec = failed(i, f"{type(e).__name__}: {e}")
+                yield i, rec
+        finally:
+            self.client.cancel(futures)
+
+
+def _ignore_sigint() -> None:
+    """Worker processes leave Ctrl-C to the campaign, which cancels them."""
+    import signal  # noqa: PLC0415
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class ProcessRunner(Runner):
+    """Tasks on local worker processes; survives a worker that dies (see the module doc)."""
+
+    def __init__(self, workers: int, context: str = "spawn") -> None:
+        self.workers, self.name = workers, "processes"
+        self._ctx = multiprocessing.get_context(context)
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        self.close()
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=self._ctx,
+                                         initializer=_ignore_sigint)
+        return self._pool
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def results(self, tasks: Sequence[tuple[int, Task]], fn: Callable[[Task], Record],
+                failed: Failed) -> Iterator[tuple[int, Record]]:
+        by_index = dict(tasks)
+        fresh = collections.deque(i for i, _ in tasks)
+        suspects: collections.deque[int] = collections.deque()
+        attempts: collections.Counter[int] = collections.Counter()
+        inflight: dict[Future[Record], int] = {}
+        pool = self._new_pool()
+        while fresh or suspects or inflight:
+            source, window = (suspects, 1) if suspects else (fresh, self.workers)
+            while source and len(inflight) < window:
+                i = source.popleft()
+                inflight[pool.submit(fn, by_index[i])] = i
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in done:
+                try:
+                    rec = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    continue
+                except Exception as e:  # noqa: BLE001 (raised by the task itself)
+                    rec = failed(inflight[fut], f"{type(e).__name__}: {e}")
+                yield inflight.pop(fut), rec
+            if broken:
+                lost = sorted(inflight.values())
+                inflight.clear()
+                for i in lost:
+                    attempts[i] += 1
+                    if attempts[i] >= MAX_ATTEMPTS:
+                        yield i, failed(i, f"a worker process died {attempts[i]} times while "
+                                           "running it (BrokenProcessPool: killed, out of "
+                                           "memory or crashed)")
+                    else:
+                        suspects.append(i)
+                pool = self._new_pool()
+        self.close()
+
+
+def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
+    from distributed import Client, LocalCluster  # noqa: PLC0415
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=timeout), None
+        except (OSError, TimeoutError, ValueError) as e:
+            raise SweepError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r} "
+                                            f"within {timeout:g} s: {e}") from None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=":0", host="127.0.0.1", silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def open_runner(scheduler: str | None = None, workers: int | None = None,
+                timeout: float = 5.0, use_dask: bool | None = None) -> Iterator[Runner]:
+    """The runner for a campaign.
+
+    ``scheduler`` needs Dask (a :class:`SweepError` naming the ``sweep`` extra otherwise).
+    Without it: a local Dask cluster when Dask is installed, else worker processes;
+    ``workers`` defaults to the number of cores. ``use_dask=False`` forces processes."""
+    dask = have_dask() if use_dask is None else use_dask
+    if scheduler and not dask:
+        raise SweepError("--scheduler", "a Dask scheduler needs dask.distributed, which is not "
+                                        f"installed: pip install '{SWEEP_EXTRA}' (without "
+                                        "--scheduler, runs go to local worker processes)")
+    n = workers or os.cpu_count() or 1
+    if not dask:
+        runner = ProcessRunner(n)
+        try:
+            yield runner
+        finally:
+            runner.close()
+        return
+    client, cluster = _dask_client(scheduler, n, timeout)
+    try:
+        yield DaskRunner(client, scheduler or "local")
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
