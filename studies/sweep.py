@@ -32,7 +32,7 @@ from typing import Any, Callable, Iterator
 
 from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
 from vsgen.runtime.scenario import ScenarioError
-from vsgen.studies.sweep_exec import open_runner
+from vsgen.studies.sweep_exec import check_scheduler, open_runner
 from vsgen.studies.sweep_figures import statistics, write_figures
 from vsgen.studies.sweep_run import Journal, have_parquet, run_one, write_tables
 from vsgen.studies.sweep_spec import Campaign, SweepError, build_campaign, load_sweep_file
@@ -150,6 +150,7 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
     ``use_dask`` None: Dask when installed, else local worker processes; ``task`` is the
     function each worker runs on a row (:func:`run_one`; tests pass a faulty one)."""
     out = Path(out)
+    use_dask = check_scheduler(scheduler, use_dask)
     done = check_folder(out, campaign)
     todo = [i for i in range(campaign.runs) if i not in done]
     records = dict(done)

@@ -27,7 +27,7 @@ from typing import Any
 
 from vsgen.studies.sweep_spec import SweepError
 
-__all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "MAX_ATTEMPTS",
+__all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "check_scheduler", "MAX_ATTEMPTS",
            "SWEEP_EXTRA"]
 
 MAX_ATTEMPTS = 3
@@ -119,25 +119,18 @@ class ProcessRunner(Runner):
         inflight: dict[Future[Record], int] = {}
         pool = self._new_pool()
         while fresh or suspects or inflight:
-            source, window = (suspects, 1) if suspects else (fresh, self.workers)
-            while source and len(inflight) < window:
-                i = source.popleft()
-                inflight[pool.submit(fn, by_index[i])] = i
-            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
-            broken = False
-            for fut in done:
-                try:
-                    rec = fut.result()
-                except BrokenProcessPool:
+            broken = self._fill(pool, fn, by_index, fresh, suspects, inflight)
+            if not broken:
+                wait(list(inflight), return_when=FIRST_COMPLETED)
+            for fut in [f for f in inflight if f.done()]:
+                exc = fut.exception()
+                if isinstance(exc, BrokenProcessPool):
                     broken = True
                     continue
-                except Exception as e:  # noqa: BLE001 (raised by the task itself)
-                    rec = failed(inflight[fut], f"{type(e).__name__}: {e}")
-                yield inflight.pop(fut), rec
-            if broken:
-                lost = sorted(inflight.values())
-                inflight.clear()
-                for i in lost:
+                i = inflight.pop(fut)
+                yield i, (fut.result() if exc is None else failed(i, f"{type(exc).__name__}: {exc}"))
+            if broken:  # every run still in flight died with the pool: suspects, run alone
+                for i in sorted(inflight.values()):
                     attempts[i] += 1
                     if attempts[i] >= MAX_ATTEMPTS:
                         yield i, failed(i, f"a worker process died {attempts[i]} times while "
@@ -145,8 +138,23 @@ class ProcessRunner(Runner):
                                            "memory or crashed)")
                     else:
                         suspects.append(i)
+                inflight.clear()
                 pool = self._new_pool()
         self.close()
+
+    def _fill(self, pool: ProcessPoolExecutor, fn: Callable[[Task], Record],
+              by_index: dict[int, Task], fresh: collections.deque[int],
+              suspects: collections.deque[int], inflight: dict[Future[Record], int]) -> bool:
+        """Submit up to the window (one at a time while suspects remain); True if broken."""
+        source, window = (suspects, 1) if suspects else (fresh, self.workers)
+        while source and len(inflight) < window:
+            i = source.popleft()
+            try:
+                inflight[pool.submit(fn, by_index[i])] = i
+            except BrokenProcessPool:
+                source.appendleft(i)
+                return True
+        return False
 
 
 def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
@@ -162,6 +170,16 @@ def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
     return Client(cluster), cluster
 
 
+def check_scheduler(scheduler: str | None, use_dask: bool | None = None) -> bool:
+    """Whether Dask will be used; a :class:`SweepError` if ``scheduler`` is given without it."""
+    dask = have_dask() if use_dask is None else use_dask
+    if scheduler and not dask:
+        raise SweepError("--scheduler", "a Dask scheduler needs dask.distributed, which is not "
+                                        f"installed: pip install '{SWEEP_EXTRA}' (without "
+                                        "--scheduler, runs go to local worker processes)")
+    return dask
+
+
 @contextlib.contextmanager
 def open_runner(scheduler: str | None = None, workers: int | None = None,
                 timeout: float = 5.0, use_dask: bool | None = None) -> Iterator[Runner]:
@@ -170,11 +188,7 @@ def open_runner(scheduler: str | None = None, workers: int | None = None,
     ``scheduler`` needs Dask (a :class:`SweepError` naming the ``sweep`` extra otherwise).
     Without it: a local Dask cluster when Dask is installed, else worker processes;
     ``workers`` defaults to the number of cores. ``use_dask=False`` forces processes."""
-    dask = have_dask() if use_dask is None else use_dask
-    if scheduler and not dask:
-        raise SweepError("--scheduler", "a Dask scheduler needs dask.distributed, which is not "
-                                        f"installed: pip install '{SWEEP_EXTRA}' (without "
-                                        "--scheduler, runs go to local worker processes)")
+    dask = check_scheduler(scheduler, use_dask)
     n = workers or os.cpu_count() or 1
     if not dask:
         runner = ProcessRunner(n)
