@@ -52,6 +52,7 @@ def local_run(tmp_path_factory):
 
 
 # ---------------------------------------------------------------- campaigns
+@pytest.mark.integration
 def test_local_campaign_writes_table_spec_and_figures(local_run):
     table = rows(local_run)
     assert [r["run"] for r in table] == [str(i) for i in range(6)]
@@ -74,6 +75,7 @@ def test_local_campaign_writes_table_spec_and_figures(local_run):
         assert pq.read_table(local_run / "results.parquet").num_rows == 6
 
 
+@pytest.mark.integration
 def test_a_run_is_reproducible_from_its_row(local_run):
     rec = journal_lines(local_run)[0]
     c = build_campaign("S1", 6, 1, T=0.3)
@@ -84,6 +86,7 @@ def test_a_run_is_reproducible_from_its_row(local_run):
     assert again["rms_final"] == pytest.approx(rec["rms_final"], rel=1e-12)
 
 
+@pytest.mark.integration
 def test_same_campaign_on_a_loopback_cluster(cluster, local_run, tmp_path):
     out = tmp_path / "remote"
     rc = sweep_main([*BASE, "--runs", "6", "--scheduler", cluster.scheduler_address,
@@ -98,6 +101,7 @@ def test_same_campaign_on_a_loopback_cluster(cluster, local_run, tmp_path):
 
 
 # ---------------------------------------------------------------- resume
+@pytest.mark.integration
 def test_resume_extends_without_repeating(cluster, tmp_path):
     out = tmp_path / "c"
     args = [*BASE, "--scheduler", cluster.scheduler_address, "--out", str(out)]
@@ -112,6 +116,7 @@ def test_resume_extends_without_repeating(cluster, tmp_path):
     assert len(journal_lines(out)) == 6
 
 
+@pytest.mark.integration
 def test_torn_last_line_is_ignored_on_resume(cluster, tmp_path):
     out = tmp_path / "c"
     args = [*BASE, "--scheduler", cluster.scheduler_address, "--out", str(out)]
@@ -123,6 +128,7 @@ def test_torn_last_line_is_ignored_on_resume(cluster, tmp_path):
     assert sorted(r["index"] for r in recs) == [0, 1, 2]
 
 
+@pytest.mark.integration
 def test_killed_campaign_continues_where_it_stopped(cluster, tmp_path):
     out = tmp_path / "k"
     cmd = [sys.executable, "-m", "vsgen.cli", "sweep", "S1", "--T", "1.0", "--seed", "3",
@@ -150,6 +156,7 @@ def test_killed_campaign_continues_where_it_stopped(cluster, tmp_path):
     assert sorted(r["index"] for r in after) == list(range(8))
 
 
+@pytest.mark.integration
 def test_a_different_spec_in_the_same_folder_is_refused(local_run, capsys):
     before = (local_run / "results.jsonl").read_bytes()
     assert sweep_main([*BASE[:-3], "--seed", "2", "--runs", "6", "--out", str(local_run)]) == 2
@@ -161,6 +168,7 @@ def test_a_different_spec_in_the_same_folder_is_refused(local_run, capsys):
 
 
 # ---------------------------------------------------------------- bad input
+@pytest.mark.integration
 @pytest.mark.parametrize("extra, names", [
     (["--vary", "estimate.bogus=uniform(0,1)"], ["estimate.bogus", "unknown key"]),
     (["--vary", "camera.fku=uniform(-100,800)"], ["camera.fku", "run ", "positive"]),
@@ -179,6 +187,7 @@ def test_bad_input_fails_before_any_run(tmp_path, capsys, extra, names):
     assert not out.exists()
 
 
+@pytest.mark.integration
 def test_a_failing_run_is_recorded_and_the_campaign_goes_on(tmp_path, monkeypatch):
     real = sweep_run._sim.simulate
 
