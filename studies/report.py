@@ -251,7 +251,7 @@ class Report:
             rows.append((label, f"median {q['median']:.3g} s, p10 {q['p10']:.3g}, p90 "
                                 f"{q['p90']:.3g}, n = {q['n']}" if q.get("n") else "never reached"))
         rows.append(("throughput", f"{num(res.runs_per_minute, '.1f')} runs/min "
-                                   f"({res.new_runs} runs in {res.wall_s:.1f} s, cluster start "
+                                   f"({res.new_runs} runs in {res.wall_s:.1f} s, worker start-up "
                                    "included)"))
         dists = ", ".join(f"`{k}` ~ {d.text()}" for k, d in c.dists.items() if d.kind != "const")
         T = c.T if c.T is not None else c.base.get("integrator", {}).get("T")
@@ -357,11 +357,20 @@ def report_main(argv: list[str]) -> int:
     ap.add_argument("--force", action="store_true", help="replace a non-empty --out that does "
                                                          "not hold a report")
     ap.add_argument("--workers", type=int, help="Monte Carlo worker processes (default: cores)")
-    ap.add_argument("--scheduler", help="Dask scheduler for the Monte Carlo runs")
+    ap.add_argument("--scheduler", help="Dask scheduler for the Monte Carlo runs (needs "
+                    "vsgen[sweep]; default: a local Dask cluster, or local worker processes "
+                    "without Dask)")
     ap.add_argument("--mc-runs", type=int, help="Monte Carlo runs (default 40, --quick 4)")
     args = ap.parse_args(argv)
     if args.mc_runs is not None and args.mc_runs < 1:
         ap.error("--mc-runs must be >= 1")
+    from vsgen.studies.sweep_exec import check_scheduler  # noqa: PLC0415
+    from vsgen.studies.sweep_spec import SweepError  # noqa: PLC0415
+    try:
+        check_scheduler(args.scheduler)      # before any work: --scheduler needs Dask
+    except SweepError as e:
+        print(f"vsgen report: {e}", file=sys.stderr)
+        return 2
     _blas_single_thread()
     out = Path(args.out)
     force = args.force or (out / "report.md").is_file()

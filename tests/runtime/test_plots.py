@@ -223,3 +223,40 @@ def test_importing_the_plots_picks_no_backend() -> None:
             "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+# ---------------------------------------------------------------- run folders
+NEW = {"feature_errors.png", "camera_velocity.png", "camera_path_3d.png", "conditioning.png"}
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("args, lyapunov", [(["S1"], True), (["S2"], True),
+                                             (["S1", "--controller", "ibvs_true"], False)])
+def test_simulate_writes_and_plot_redraws_every_figure(tmp_path: Path, args, lyapunov) -> None:
+    import subprocess
+    import sys
+    run = tmp_path / "run"
+    cli = [sys.executable, "-m", "vsgen"]
+    done = subprocess.run([*cli, "simulate", *args, "--T", "1.0", "--out", str(run), "--quiet"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    pngs = {p.name for p in run.glob("*.png")}
+    assert NEW <= pngs and ("lyapunov.png" in pngs) == lyapunov
+    redrawn = tmp_path / "again"
+    done = subprocess.run([*cli, "plot", str(run), "--out", str(redrawn)], capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert {p.name for p in redrawn.glob("*.png")} == pngs
+    for p in redrawn.glob("*.png"):
+        _check_png(p)
+
+
+def test_plot_of_a_bad_folder_is_one_line_exit_2(tmp_path: Path, capsys) -> None:
+    from vsgen.runtime.io.plot_cli import plot_main
+    assert plot_main([str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing" in err and "Traceback" not in err
+    (tmp_path / "f").mkdir()
+    assert plot_main([str(tmp_path / "f")]) == 2
+    assert "trajectory.npz" in capsys.readouterr().err
+    assert plot_main([]) == 2
