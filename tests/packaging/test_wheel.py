@@ -1,5 +1,6 @@
 """The built wheel is complete and works on its own: built with pip, installed with its
-dependencies into a fresh venv (no access to the checkout), and run from another folder."""
+dependencies (and the ``frames`` extra) into a fresh venv without system site-packages, and run
+from a folder outside the checkout."""
 from __future__ import annotations
 
 import json
@@ -63,7 +64,7 @@ def test_installed_wheel_runs_outside_the_checkout(wheel: Path, tmp_path: Path) 
     env.update(PATH=f"{bin_}{os.pathsep}{env.get('PATH', '')}", VSGEN_CACHE=str(tmp_path / "cache"))
     work = tmp_path / "elsewhere"
     work.mkdir()
-    _run([str(bin_ / "python"), "-m", "pip", "install", "-q", str(wheel)], work, env, 1500)
+    _run([str(bin_ / "python"), "-m", "pip", "install", "-q", f"{wheel}[frames]"], work, env, 1500)
     where = _run([str(bin_ / "python"), "-c", "import vsgen, os; print(os.path.dirname(vsgen.__file__))"],
                  work, env)
     assert Path(where.strip()).is_relative_to(env_dir), where   # the wheel, not the checkout
@@ -75,3 +76,6 @@ def test_installed_wheel_runs_outside_the_checkout(wheel: Path, tmp_path: Path) 
     assert (work / "run" / "camera_path_3d.png").is_file()
     out = _run([str(bin_ / "vsgen"), "verify"], work, env, 1500)
     assert " 0 failed" in out
+    shape = _run([str(bin_ / "python"), "-c", "import vsgen; r = vsgen.simulate('S1'); "
+                  "print(r.to_dataframe().shape)"], work, env)
+    assert shape.strip() == f"({summary['samples']}, 169)"
