@@ -91,8 +91,13 @@ def test_killed_campaign_on_processes_resumes_and_completes(tmp_path):
     out = tmp_path / "k"
     args = ["sweep", "S1", "--T", "1.0", "--seed", "3", "--runs", "6", "--workers", "1",
             "--no-progress", "--out", str(out)]
-    proc = subprocess.Popen([sys.executable, "-c", NO_DASK, *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    hide = tmp_path / "hide"                       # `python -m vsgen` with Dask unimportable
+    (hide / "distributed").mkdir(parents=True)
+    (hide / "distributed" / "__init__.py").write_text("raise ImportError('hidden by the test')\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(hide), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    proc = subprocess.Popen([sys.executable, "-m", "vsgen", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True, env=env)
     lines = out / "results.jsonl"
     try:
         deadline = time.monotonic() + 120
