@@ -171,7 +171,7 @@ class Simulation:
         stats = RunStats(self.dt, self.n_steps * self.dt)
         bar = None
         if progress:
-            from tqdm import tqdm  # noqa: PLC0415
+            from tqdm.auto import tqdm  # noqa: PLC0415 (a widget in notebooks)
             bar = tqdm(total=self.n_steps, unit="step", desc=f"{s.name} {self.law}",
                        dynamic_ncols=True, mininterval=0.25, leave=False)
         interrupted, final_state = False, None
