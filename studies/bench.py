@@ -435,13 +435,8 @@ class Bench:
         from vsgen.runtime.backends import load_backend
         s = sc.load(SCENARIO)
         T = float(s.integrator.T)
-        try:
-            from vsgen.runtime.sim.simulation import Simulation
-            driver = "vsgen.runtime.sim.simulation.Simulation(...).run(), backend loaded beforehand"
-        except ImportError as exc:
-            Simulation = None  # noqa: N806
-            driver = f"closed loop driven directly (simulate not importable: {exc}); Γ(0) = 1e-6·I"
-        self.extra["sim_driver"] = driver
+        from vsgen.runtime.sim.simulation import Simulation
+        self.extra["sim_driver"] = "Simulation(...).run(), backend loaded beforehand"
         horizons = {"c": 0.5 if self.quick else T,
                     "casadi": 0.05 if self.quick else 0.5,
                     "numpy": 0.05 if self.quick else 0.5}
@@ -457,16 +452,12 @@ class Bench:
         for rep in range(self.repeat):             # interleaved: c, casadi, numpy, c, ...
             for route, (be, s_h, factor) in routes.items():
                 _log(f"sim {route} {rep + 1}/{self.repeat}: S1, {s_h.integrator.T:g} s of {T:g} s")
-                if Simulation is not None:
-                    t0 = time.perf_counter()
-                    simu = Simulation(s_h, backend=be)
-                    t1 = time.perf_counter()
-                    res = simu.run()
-                    t2 = time.perf_counter()
-                    status, n_steps = res.summary.get("status"), simu.n_steps
-                else:
-                    t0, t1, t2, n_steps = self._drive(be, s_h)
-                    status = None
+                t0 = time.perf_counter()
+                simu = Simulation(s_h, backend=be)
+                t1 = time.perf_counter()
+                res = simu.run()
+                t2 = time.perf_counter()
+                status, n_steps = res.summary.get("status"), simu.n_steps
                 samples[route].append((t1 - t0) + (t2 - t1) * factor)
                 self.extra[f"sim_{route}_status"] = status
                 self.extra[f"sim_{route}_steps_run"] = n_steps
@@ -486,27 +477,8 @@ class Bench:
             if key in self.stats:   # what 10 000 RK4 steps cost without the simulator around them
                 self.extra[f"sim_c_{what}_floor_s"] = self.median(key) * 1e-6 * n
 
-    @staticmethod
-    def _drive(be, s):
-        ctl = s.controller
-        alpha = float(ctl.alpha) if ctl.alpha != "auto" else 11.0
-        t0 = time.perf_counter()
-        loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, alpha,
-                              ctl.epsilon, ctl.u_max)
-        state = loop.initial_state(s.q0, be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat),
-                                   1e-6 * np.eye(be.p))
-        t1 = time.perf_counter()
-        n = max(1, int(round(s.integrator.T / s.integrator.dt)))
-        for _ in range(n):
-            state, _info = loop.step(state, s.integrator.dt, method=s.integrator.method)
-        return t0, t1, time.perf_counter(), n
-
     # -- sweep --------------------------------------------------------------------------------
     def sweep(self) -> None:
-        if importlib.util.find_spec("vsgen.studies.sweep") is None:
-            self.extra["sweep"] = "skipped: vsgen.studies.sweep does not exist yet"
-            self.notes.append("sweep_runs_per_min: skipped (vsgen.studies.sweep does not exist yet)")
-            return
         runs = 2 if self.quick else 8
         campaign, command, per_run, workers = [], [], [], None
         for r in range(self.repeat):
@@ -518,9 +490,6 @@ class Bench:
                 t0 = time.perf_counter()
                 proc = subprocess.run(base + ["--out", str(folder), "--no-progress"], cwd=d,
                                       capture_output=True, text=True)
-                if proc.returncode == 2 and "usage" in proc.stderr:   # an older command line
-                    t0 = time.perf_counter()
-                    proc = subprocess.run(base, cwd=d, capture_output=True, text=True)
                 wall = time.perf_counter() - t0
                 if proc.returncode != 0:
                     msg = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["?"]

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.e2e
+
 from vsgen.studies import bench
 
 REQUIRED = [
@@ -41,11 +43,9 @@ def test_quick_json_has_every_figure(quick) -> None:
     assert not missing, f"missing keys {missing}; notes: {d.get('notes')}"
     bad = {k: d[k] for k in REQUIRED if not _positive_finite(d[k])}
     assert not bad, f"not positive finite: {bad}"
-    # sweep: a figure when the sweep command exists, a note saying why not otherwise
-    if "sweep_runs_per_min" in d:
-        assert _positive_finite(d["sweep_runs_per_min"])
-    else:
-        assert any("sweep" in n for n in d["notes"])
+    # the sweep is measured, never replaced by a note (a failed sweep writes one)
+    assert _positive_finite(d.get("sweep_runs_per_min")), d["notes"]
+    assert not any("sweep" in n for n in d["notes"]), d["notes"]
     assert "sim_extrapolated" in d
 
 
@@ -88,14 +88,3 @@ def test_bad_arguments() -> None:
 def test_spread() -> None:
     st = bench.spread([5.0, 1.0, 3.0, 2.0, 4.0])
     assert st == {"median": 3.0, "min": 1.0, "p25": 2.0, "p75": 4.0, "n": 5}
-
-
-def test_sim_falls_back_to_the_closed_loop(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    """Without vsgen.runtime.sim.simulation the bench drives the backends' closed loop itself."""
-    monkeypatch.setitem(sys.modules, "vsgen.runtime.sim.simulation", None)   # import -> ImportError
-    b = bench.Bench(quick=True, repeat=1, only=["sim"], tmp=tmp_path)
-    b.sim()
-    assert "directly" in b.extra["sim_driver"] and "1e-6" in b.extra["sim_driver"]
-    for key in ("sim_c_s", "sim_casadi_s", "sim_numpy_s"):
-        assert _positive_finite(b.median(key)), key
-    assert b.extra["sim_extrapolated"]["casadi"]["factor"] > 1
