@@ -11,7 +11,14 @@ def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):
     """Θ̂̇ before projection (44), Γ̇ (49), and g = αW̄ᵀp̃ + W3ᵀe (so Θ̂̇ = Γg)."""
     g = alpha * Wbar.T @ p_tilde + W3.T @ e
     Y = Wbar @ Gamma
-    return Gamma @ g, -2.0 * Y.T @ Y, g
+    return Gamma @ g, symmetric_from_upper(-2.0 * Y.T @ Y), g
+
+
+def symmetric_from_upper(M: np.ndarray) -> np.ndarray:
+    """M's upper triangle mirrored below: exactly symmetric (BLAS products such as YᵀY are not,
+    their blocking decides the rounding of each entry separately)."""
+    upper = np.triu(M)
+    return upper + np.triu(M, 1).T
 
 
 def project(Gamma, Zd, z_hat, eps, theta_dot, scales=None) -> int:
