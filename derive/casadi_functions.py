@@ -9,6 +9,7 @@ from __future__ import annotations
 import casadi as ca
 import symengine as se
 
+from .layout import symbol_inputs
 from .model import Model
 from . import robot
 
@@ -83,29 +84,13 @@ class Inputs:
         self.p_c, self.x_p = ca.SX.sym("p_c", 3), ca.SX.sym("x_p", 3, n)
 
     def table(self, m: Model, nu: ca.SX, theta: ca.SX | None = None) -> dict[str, ca.SX]:
-        t: dict[str, ca.SX] = {}
-        for j in range(3):
-            t[f"xr{j + 1}"] = self.x_r[j]
-            t[f"pc{j + 1}"] = self.p_c[j]
-            for k in range(3):
-                t[f"Rr{j + 1}{k + 1}"] = self.R_r[j, k]
-                t[f"Rc{j + 1}{k + 1}"] = self.R_c[j, k]
-        for a in range(2):
-            for j in range(3):
-                t[f"a{a + 1}{j + 1}"] = self.A_bar[a, j]
-        for i in range(m.n_points):
-            for k in range(3):
-                t[f"x{k + 1}_{i + 1}"] = self.x_p[k, i]
-            for a, c in enumerate(("u", "v")):
-                t[f"{c}_{i + 1}"] = self.p[2 * i + a]
-                t[f"{c}d_{i + 1}"] = self.p_d[2 * i + a]
-                t[f"{c}h_{i + 1}"] = self.p_hat[2 * i + a]
-        for l in range(6):
-            t[f"nu{l + 1}"] = nu[l]
-        if theta is not None:
-            for j in range(m.p):
-                t[f"thh{j}"] = theta[j]
-        return t
+        """The SX entry each symbol of the model stands for (symbols of Θ̂ only with ``theta``)."""
+        inputs = {"x_r": self.x_r, "p_c": self.p_c, "R_r": self.R_r, "R_c": self.R_c,
+                  "A_bar": self.A_bar, "x_p": self.x_p, "p": self.p, "p_d": self.p_d,
+                  "p_hat": self.p_hat, "nu": nu, "Theta": theta}
+        return {name: inputs[inp][idx if len(idx) == 2 else idx[0]]
+                for name, (inp, idx) in symbol_inputs(m.n_points, m.p).items()
+                if inputs[inp] is not None}
 
 
 def build(m: Model) -> dict[str, ca.Function]:

@@ -7,7 +7,6 @@ folder and compares byte for byte.
 from __future__ import annotations
 
 import argparse
-import difflib
 import filecmp
 import hashlib
 import json
@@ -22,7 +21,7 @@ import casadi as ca
 import symengine as se
 import sympy
 
-from . import casadi_functions, numpy_printer
+from . import casadi_functions, layout, numpy_printer
 from .errors import DerivationError
 from .geometry import CONFIGURATIONS
 from .model import Model
@@ -36,7 +35,7 @@ PUBLIC = ["theta", "pixels", "predict", "regressors", "Pi", "control", "interact
 
 # the modules whose content decides generated/ (verification code does not)
 DERIVATION_MODULES = ("symbols.py", "geometry.py", "parameterization.py", "model.py", "robot.py",
-                      "casadi_functions.py", "numpy_printer.py", "emit.py")
+                      "casadi_functions.py", "numpy_printer.py", "layout.py", "emit.py")
 
 
 def source_hash() -> str:
@@ -93,16 +92,23 @@ def _rows_of(sp: ca.Sparsity, n_rows: int) -> tuple[list[int], list[int], list[i
     return ptr, [cols[k] for k in entries], entries
 
 
-def kernel_work_size(s: dict) -> int:
-    """The kernel's work size in doubles, mirroring the W_* layout of kernel.c.in."""
-    p, nr, n = s["P"], s["NR"], s["N"]
-    vec = 9 + 3 + 36 + nr + n + 6 + nr + nr
-    pp = -(-p // 8) * 8                  # p padded to whole 8-tiles (TB in kernel.c.in)
-    return (p + nr * pp + p + n + 8 * nr * pp + 2 * nr + nr * nr
-            + s["W3_NNZ"] + s["WB_NNZ"] + s["ZD_NNZ"] + vec + s["CASADI_W"] + 5 * (6 + p + 1))
+def kernel_layout(sizes: dict, blocks: dict[str, tuple] | None = None) -> dict[str, list[dict]]:
+    """Offsets and sizes of every kernel block (layout.BLOCKS unless ``blocks`` replaces it)."""
+    return {name: layout.resolve(entries, sizes) for name, entries in (blocks or layout.BLOCKS).items()}
 
 
-def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) -> dict:
+def _layout_text(prefix: str, blocks: dict[str, list[dict]]) -> tuple[str, str]:
+    """The kernel's private accessors and the header's public offsets, from one table."""
+    private = "\n".join(layout.c_defines(layout.C_PREFIX[b], blocks[b], comment=True)
+                        for b in ("params", "state", "small", "info", "work"))
+    public = "\n".join(layout.c_defines(f"{prefix}_{tag}", blocks[b])
+                       for b, tag in (("params", "PARAM"), ("state", "STATE"), ("small", "SMALL"),
+                                      ("info", "INFO")))
+    return private, public
+
+
+def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
+                        blocks: dict[str, tuple] | None = None) -> dict:
     """All files of one configuration; returns its manifest entry."""
     cfg = m.config.name
     folder = out / cfg
@@ -125,8 +131,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         PREAMBLE=PREAMBLE, CONFIG=cfg, PREFIX=prefix, GUARD=f"{prefix.upper()}_KERNEL_H",
         HEADER=f"{prefix}_kernel.h", FUNCTIONS_HEADER=f"{prefix}_functions.h",
         ROBOT_HEADER=f"{prefix}_functions.h",
-        P=p, N=n, NR=2 * n, N_STATE=6 + p + p * p + 1, N_PARAMS=18 + 3 * n + 24 + 2 * n + 5 + p,
-        N_INFO=6 + 2 * n + n + 2 * n + n + 2,
+        P=p, N=n, NR=2 * n,
         W3_COLPTR=_csv(sp["W3"].colind()), W3_ROW=_csv(sp["W3"].row()), W3_NNZ=sp["W3"].nnz(),
         WB_COLPTR=_csv(sp["Wbar"].colind()), WB_ROW=_csv(sp["Wbar"].row()), WB_NNZ=sp["Wbar"].nnz(),
         ZD_NNZ=sp["Zd"].nnz(),
@@ -138,7 +143,13 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         FN_CORE=f"{prefix}_core", FN_FKINE=f"{prefix}_fkine", FN_JACOB0=f"{prefix}_jacob0",
         FN_PIXELS=f"{prefix}_pixels",
     )
-    subs.update(WORK_SIZE=kernel_work_size(subs), IWORK_SIZE=subs["CASADI_IW"] + 1)
+    sizes = {"P": p, "N": n, "NR": 2 * n, "PP": -(-p // 8) * 8, "NS": 6 + p + 1,
+             "W3_NNZ": subs["W3_NNZ"], "WB_NNZ": subs["WB_NNZ"], "ZD_NNZ": subs["ZD_NNZ"],
+             "CASADI_W": subs["CASADI_W"]}
+    blk = kernel_layout(sizes, blocks)
+    private, public = _layout_text(prefix, blk)
+    subs.update(WORK_SIZE=layout.total(blk["work"]), IWORK_SIZE=subs["CASADI_IW"] + 1,
+                KERNEL_LAYOUT=private, HEADER_LAYOUT=public, HEADER_CODES=layout.c_codes(prefix))
     for ext in ("c", "h"):
         text = Template((TEMPLATES / f"kernel.{ext}.in").read_text()).substitute(subs)
         (folder / f"{prefix}_kernel.{ext}").write_text(text)
@@ -161,13 +172,13 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
         "c_sources": [f"{prefix}_functions.c", f"{prefix}_kernel.c"],
         "c_headers": [f"{prefix}_functions.h", f"{prefix}_kernel.h"],
         "functions": {name: dict(sig(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
-        "kernel": {"work_size": kernel_work_size(subs), "iwork_size": subs["CASADI_IW"] + 1,
-                   "n_state": subs["N_STATE"], "n_params": subs["N_PARAMS"], "n_info": subs["N_INFO"],
-                   "state_layout": "q(6), theta_hat(p), Gamma(p*p, column-major), "
-                                   "s = Theta~' Gamma^-1 Theta~ (1)",
-                   "params_layout": "A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), "
-                                    "p_d(2N), k, alpha, epsilon, u_max, adapt, Theta(p)",
-                   "info_layout": "u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections"},
+        "kernel": {"work_size": subs["WORK_SIZE"], "iwork_size": subs["IWORK_SIZE"],
+                   "n_state": layout.total(blk["state"]), "n_params": layout.total(blk["params"]),
+                   "n_info": layout.total(blk["info"]), "n_small": layout.total(blk["small"]),
+                   "layout": blk, "methods": dict(layout.METHODS),
+                   "errors": {str(code): {"name": suffix.lower(), "what": what,
+                                          "function": f"{prefix}_{what}" if code <= 4 else None}
+                              for code, suffix, what in layout.ERRORS}},
         "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
                    "group": e.group} for j, e in enumerate(par.entries)],
         "theta1": [list(map(int, idx)) for idx in par.theta1],
@@ -175,8 +186,9 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function]) 
     }
 
 
-def generate(out: Path, n_points: int = 4) -> None:
-    """Write the whole generated/ tree into ``out``."""
+def generate(out: Path, n_points: int = 4, blocks: dict[str, tuple] | None = None) -> None:
+    """Write the whole generated/ tree into ``out`` (``blocks``: a replacement layout table,
+    for tests that permute it)."""
     out.mkdir(parents=True, exist_ok=True)
     robot_fns = casadi_functions.robot_functions()
     (out / "robot").mkdir(exist_ok=True)
@@ -193,41 +205,73 @@ def generate(out: Path, n_points: int = 4) -> None:
         "configurations": {},
     }
     for name, cfg in sorted(CONFIGURATIONS.items()):
-        manifest["configurations"][name] = write_configuration(Model(cfg, n_points), out, robot_fns)
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, ensure_ascii=False) + "\n")
+        manifest["configurations"][name] = write_configuration(Model(cfg, n_points), out, robot_fns, blocks)
     init = out / "__init__.py"
     if not init.exists():
         init.write_text(f'"""{PREAMBLE}: files written by the derivation, loaded by vsgen.runtime."""\n')
+    manifest["files"] = file_sums(out)
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, ensure_ascii=False) + "\n")
+
+
+def file_sums(out: Path) -> dict[str, str]:
+    """The sha256 of every generated file (relative POSIX path), manifest.json excluded."""
+    return {p.relative_to(out).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(out.rglob("*"))
+            if p.is_file() and "__pycache__" not in p.parts and p.name != "manifest.json"}
+
+
+MAX_CHECK_LINES = 50
+
+
+def _first_difference(old: bytes, new: bytes) -> str:
+    """Where two files first differ: a line number for multi-line text, else a byte offset."""
+    offset = next((i for i, (x, y) in enumerate(zip(old, new)) if x != y), min(len(old), len(new)))
+    if old.count(b"\n") > 1 and new.count(b"\n") > 1:
+        line = old[:offset].count(b"\n") + 1
+        return f"first difference at line {line}"
+    return f"first difference at byte {offset}"
 
 
 def compare(a: Path, b: Path) -> list[str]:
-    """Differences between two generated trees, as readable lines."""
-    lines: list[str] = []
-    fa = {p.relative_to(a) for p in a.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
-    fb = {p.relative_to(b) for p in b.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
-    for rel in sorted(fa - fb):
-        lines.append(f"only in {a}: {rel}")
-    for rel in sorted(fb - fa):
-        lines.append(f"missing from {a}: {rel}")
+    """Differences between the tree ``a`` and the fresh tree ``b``: one line per changed,
+    missing or extra file (sizes, first differing line or byte), at most MAX_CHECK_LINES."""
+    def files(root: Path) -> set[Path]:
+        return {p.relative_to(root) for p in root.rglob("*")
+                if p.is_file() and "__pycache__" not in p.parts}
+    fa, fb = files(a), files(b)
+    lines = [f"extra: {rel} (not written by vsgen derive)" for rel in sorted(fa - fb)]
+    lines += [f"missing: {rel}" for rel in sorted(fb - fa)]
     for rel in sorted(fa & fb):
         if not filecmp.cmp(a / rel, b / rel, shallow=False):
-            try:
-                old, new = (a / rel).read_text().splitlines(), (b / rel).read_text().splitlines()
-                diff = list(difflib.unified_diff(old, new, lineterm="", n=0))
-                lines.append(f"stale: {rel} ({len(diff)} diff lines)")
-                lines += ["    " + d for d in diff[2:8]]
-            except UnicodeDecodeError:
-                lines.append(f"stale: {rel} (binary)")
+            old, new = (a / rel).read_bytes(), (b / rel).read_bytes()
+            lines.append(f"changed: {rel} ({len(old)} bytes, fresh {len(new)} bytes; "
+                         f"{_first_difference(old, new)})")
+    if len(lines) > MAX_CHECK_LINES - 1:
+        rest = len(lines) - (MAX_CHECK_LINES - 2)
+        lines = lines[:MAX_CHECK_LINES - 2] + [f"... and {rest} more"]
     return lines
+
+
+def source_checkout() -> bool:
+    """True when the default output folder is the source checkout's generated/ (a
+    pyproject.toml beside it), not an installed copy inside site-packages."""
+    return (DEFAULT_OUT.parent / "pyproject.toml").is_file()
 
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="vsgen derive", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"target folder (default {DEFAULT_OUT})")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="target folder (default: generated/ of the source checkout)")
     ap.add_argument("--check", action="store_true",
                     help="regenerate into a temporary folder; exit 1 with a diff summary if --out is stale")
     ap.add_argument("--points", type=int, default=4, help="number of feature points (>= 4)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        if not args.check and not source_checkout():
+            print(f"vsgen derive: {DEFAULT_OUT} is an installed package, not a source checkout; "
+                  f"pass --out DIR to write the generated files elsewhere", file=sys.stderr)
+            return 2
+        args.out = DEFAULT_OUT
     if args.check and args.points != 4 and args.out == DEFAULT_OUT:
         ap.error("--check of the committed generated/ uses the default 4 points")
     try:

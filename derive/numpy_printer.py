@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import symengine as se
 
+from .layout import symbol_inputs
 from .model import Model
 
 ARGS = {
@@ -20,27 +21,8 @@ ARGS = {
 
 def _locals(m: Model, names: set[str]) -> list[str]:
     """Unpacking lines for the symbols used, in sorted order."""
-    table: dict[str, str] = {}
-    for j in range(3):
-        table[f"xr{j + 1}"] = f"x_r[{j}]"
-        table[f"pc{j + 1}"] = f"p_c[{j}]"
-        for k in range(3):
-            table[f"Rr{j + 1}{k + 1}"] = f"R_r[{j}, {k}]"
-            table[f"Rc{j + 1}{k + 1}"] = f"R_c[{j}, {k}]"
-    for a in range(2):
-        for j in range(3):
-            table[f"a{a + 1}{j + 1}"] = f"A_bar[{a}, {j}]"
-    for i in range(m.n_points):
-        for k in range(3):
-            table[f"x{k + 1}_{i + 1}"] = f"x_p[{k}, {i}]"
-        for a, c in enumerate(("u", "v")):
-            table[f"{c}_{i + 1}"] = f"p[{2 * i + a}]"
-            table[f"{c}d_{i + 1}"] = f"p_d[{2 * i + a}]"
-            table[f"{c}h_{i + 1}"] = f"p_hat[{2 * i + a}]"
-    for l in range(6):
-        table[f"nu{l + 1}"] = f"nu[{l}]"
-    for j in range(m.p):
-        table[f"thh{j}"] = f"Theta[{j}]"
+    table = {name: f"{inp}[{', '.join(map(str, idx))}]"
+             for name, (inp, idx) in symbol_inputs(m.n_points, m.p).items()}
     return [f"    {name} = {table[name]}" for name in sorted(names)]
 
 

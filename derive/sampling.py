@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import symengine as se
 
+from .layout import symbol_inputs, symbol_values
 from .model import Model
 
 
@@ -35,6 +36,8 @@ class Evaluator:
                 + list(m.s.p_d) + list(m.s.p_hat) + list(m.theta_hat))
         self.model = m
         self.symbols = syms
+        self.names = [str(sym) for sym in syms]
+        self.table = symbol_inputs(m.n_points, m.p)
         self._cache: dict[int, tuple[object, se.Lambdify]] = {}
         th = se.DenseMatrix(m.p, 1, list(m.theta_hat))
         n = m.n_points
@@ -43,6 +46,10 @@ class Evaluator:
         self.theta = m.param.theta()
         self.n_hat = m.param.N * th
         self.z_hat = m.param.Zd * th
+
+    def vector(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        """The symbol values from input arrays by name (symbols of absent inputs are 0)."""
+        return symbol_values(self.names, arrays, self.table)
 
     def __call__(self, exprs, state: dict[str, np.ndarray]) -> np.ndarray:
         key = id(exprs)
@@ -70,11 +77,8 @@ def sample_state(model: Model, ev: Evaluator, rng: np.random.Generator,
         vals = {"phys": phys, "R_r": Rr, "x_r": xr,
                 "nu": rng.normal(size=6) if nu is None else nu,
                 "p_d": rng.uniform(0, 640, 2 * n)}
-        vec = np.zeros(len(ev.symbols))
-        values = (list(phys["A_bar"].ravel()) + list(phys["R_c"].ravel()) + list(phys["p_c"])
-                  + list(phys["x_p"].T.ravel()) + list(Rr.ravel()) + list(xr) + list(vals["nu"]))
-        vec[: len(values)] = values
-        state = {"vector": vec}
+        arrays = {**phys, "R_r": Rr, "x_r": xr, "nu": vals["nu"]}
+        state = {"vector": ev.vector(arrays)}
         z = ev(ev.z, state)
         if np.min(np.abs(z)) < 0.1 and physical is None:
             continue
@@ -82,21 +86,13 @@ def sample_state(model: Model, ev: Evaluator, rng: np.random.Generator,
         p = num / np.repeat(z, 2)
         theta = ev(ev.theta, state)
         theta_hat = theta * (1 + 0.2 * rng.normal(size=theta.size))
-        off = len(values)
-        vec[off: off + 2 * n] = p
-        vec[off + 2 * n: off + 4 * n] = vals["p_d"]
-        nh = ev(ev.n_hat, _with(vec, off + 6 * n, theta_hat))
-        zh = ev(ev.z_hat, _with(vec, off + 6 * n, theta_hat))
+        arrays.update(p=p, p_d=vals["p_d"], Theta=theta_hat)
+        estimate = {"vector": ev.vector(arrays)}
+        nh, zh = ev(ev.n_hat, estimate), ev(ev.z_hat, estimate)
         if np.min(np.abs(zh)) < 0.1 and physical is None:
             continue
-        vec[off + 4 * n: off + 6 * n] = nh / np.repeat(zh, 2)
-        vec[off + 6 * n:] = theta_hat
+        arrays["p_hat"] = nh / np.repeat(zh, 2)
+        state["vector"] = ev.vector(arrays)
         state.update(z=z, p=p, theta=theta, theta_hat=theta_hat, z_hat=zh, **vals)
         return state
     raise RuntimeError("could not sample a state with depths away from zero")
-
-
-def _with(vec: np.ndarray, off: int, tail: np.ndarray) -> dict[str, np.ndarray]:
-    v = vec.copy()
-    v[off:] = tail
-    return {"vector": v}

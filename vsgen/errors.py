@@ -35,6 +35,13 @@ class BackendError(VsgenError, RuntimeError):
     exit_code = 1
 
 
+class ProvenanceError(BackendError):
+    """A generated file differs from the sha256 that `vsgen derive` recorded in the manifest
+    (edited by hand or damaged); names the file. ``--allow-modified`` runs it anyway."""
+
+    exit_code = 2
+
+
 class DerivationError(VsgenError, ValueError):
     """The geometry cannot be turned into the paper's linear parameterization."""
 
@@ -59,5 +66,5 @@ class OutputError(VsgenError, ValueError):
 
 
 EXIT_CODES: dict[type[VsgenError], int] = {
-    cls: cls.exit_code for cls in (VsgenError, UsageError, FieldError, BackendError,
+    cls: cls.exit_code for cls in (VsgenError, UsageError, FieldError, BackendError, ProvenanceError,
                                    DerivationError, VerificationError, OutputError)}

@@ -10,9 +10,58 @@
 #define P 120
 #define NR 8
 #define NPTS 4
-#define NX 14527                           /* q, theta_hat, Gamma, s */
-#define NS (6 + P + 1)                          /* the small part: q, theta_hat, s */
 #define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
+
+/* The blocks' layouts (offsets in doubles), written by vsgen derive from its layout table:
+ * PAR_ the parameters, ST_ the state, SM_ the small state (the state without Gamma: the RK4
+ * stages and the rows of the small log), INFO_ the info, W_ the work. */
+#define PAR_A_BAR 0  /* 6 */
+#define PAR_R_C 6  /* 9 */
+#define PAR_P_C 15  /* 3 */
+#define PAR_X_P 18  /* 12 */
+#define PAR_DH_A 30  /* 6 */
+#define PAR_DH_D 36  /* 6 */
+#define PAR_DH_ALPHA 42  /* 6 */
+#define PAR_DH_OFFSET 48  /* 6 */
+#define PAR_P_D 54  /* 8 */
+#define PAR_K 62  /* 1 */
+#define PAR_ALPHA 63  /* 1 */
+#define PAR_EPSILON 64  /* 1 */
+#define PAR_U_MAX 65  /* 1 */
+#define PAR_ADAPT 66  /* 1 */
+#define PAR_THETA 67  /* 120 */
+#define PAR_SIZE 187
+#define ST_Q 0  /* 6 */
+#define ST_THETA_HAT 6  /* 120 */
+#define ST_GAMMA 126  /* 14400 */
+#define ST_S 14526  /* 1 */
+#define ST_SIZE 14527
+#define SM_Q 0  /* 6 */
+#define SM_THETA_HAT 6  /* 120 */
+#define SM_S 126  /* 1 */
+#define SM_SIZE 127
+#define INFO_U 0  /* 6 */
+#define INFO_P 6  /* 8 */
+#define INFO_Z 14  /* 4 */
+#define INFO_P_HAT 18  /* 8 */
+#define INFO_Z_HAT 26  /* 4 */
+#define INFO_SCALE 30  /* 1 */
+#define INFO_PROJECTIONS 31  /* 1 */
+#define INFO_SIZE 32
+#define W_G 0  /* 120 */
+#define W_Y 120  /* 960 */
+#define W_GA 1080  /* 120 */
+#define W_SCALES 1200  /* 4 */
+#define W_YS 1204  /* 3840 */
+#define W_A 5044  /* 3840 */
+#define W_LOWRANK 8884  /* 80 */
+#define W_NZ 8964  /* 452 */
+#define W_VEC 9416  /* 82 */
+#define W_CASADI 9498  /* 238 */
+#define W_STAGES 9736  /* 762 */
+#define W_SIZE 10498
+#define NX ST_SIZE
+#define NS SM_SIZE
 
 static const int W3_colptr[P + 1] = {0, 4, 8, 12, 12, 16, 20, 24, 24, 32, 40, 48, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 66, 68, 70, 72, 74, 76, 78, 80, 82, 84, 85, 86, 87, 88, 89, 90, 91, 92, 93, 94, 95, 96, 97, 98, 99, 100, 101, 102, 104, 106, 108, 110, 112, 114, 116, 118, 120, 121, 122, 123, 124, 125, 126, 127, 128, 129, 130, 131, 132, 133, 134, 135, 136, 137, 138, 140, 142, 144, 146, 148, 150, 152, 154, 156, 157, 158, 159, 160, 161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 176, 178, 180, 182, 184, 186, 188, 190, 192};
 static const int W3_row[192] = {0, 2, 4, 6, 0, 2, 4, 6, 0, 2, 4, 6, 1, 3, 5, 7, 1, 3, 5, 7, 1, 3, 5, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 3, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 2, 3, 4, 4, 4, 4, 4, 4, 4, 4, 4, 5, 5, 5, 5, 5, 5, 5, 5, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 4, 5, 6, 6, 6, 6, 6, 6, 6, 6, 6, 7, 7, 7, 7, 7, 7, 7, 7, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7, 6, 7};
@@ -27,22 +76,20 @@ static const int ZD_rowptr[NPTS + 1] = {0, 13, 26, 39, 52};
 static const int ZD_rcol[52] = {8, 9, 10, 11, 30, 31, 32, 33, 34, 35, 36, 37, 38, 8, 9, 10, 11, 57, 58, 59, 60, 61, 62, 63, 64, 65, 8, 9, 10, 11, 84, 85, 86, 87, 88, 89, 90, 91, 92, 8, 9, 10, 11, 111, 112, 113, 114, 115, 116, 117, 118, 119};
 static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 1, 5, 9, 13, 25, 26, 27, 28, 29, 30, 31, 32, 33, 2, 6, 10, 14, 34, 35, 36, 37, 38, 39, 40, 41, 42, 3, 7, 11, 15, 43, 44, 45, 46, 47, 48, 49, 50, 51};
 
-/* work layout (doubles) */
-#define W_G 0                                   /* g, p */
-#define W_Y (W_G + P)                           /* Y = Wbar Gamma, NR x PP row-major */
-#define W_GA (W_Y + NR * PP)                    /* Gamma a, p */
-#define W_SC (W_GA + P)                         /* projection scales, N */
-#define W_YS (W_SC + NPTS)                      /* the RK4 stages' Y, 4 x NR x PP */
-#define W_A (W_YS + 4 * NR * PP)                /* diag(c) Y of the final Gamma update */
-#define W_LR (W_A + 4 * NR * PP)               /* low-rank scratch: Yp g, Yp a (NR each), Wbar Yp' (NR x NR) */
-#define W_KERNEL (W_LR + 2 * NR + NR * NR)
-#define W_NZ W_KERNEL                           /* W3, Wbar, Zd nonzeros */
-#define W_VEC (W_NZ + 192 + 208 + 52)   /* R_r, x_r, J_r, p, z, u, e, p_tilde */
-#define W_CASADI (W_VEC + 9 + 3 + 36 + NR + NPTS + 6 + NR + NR)
-#define W_STAGES (W_CASADI + 238)
-#define W_TOTAL (W_STAGES + 5 * NS)
+int vsgen_fixed_camera_work_size(void) { return W_SIZE; }
 
-int vsgen_fixed_camera_work_size(void) { return W_TOTAL; }
+/* the small state (q, theta_hat, s) from the full state and back, entry by name */
+static void gather_small(double* xs, const double* x) {
+  memcpy(xs + SM_Q, x + ST_Q, sizeof(double) * 6);
+  memcpy(xs + SM_THETA_HAT, x + ST_THETA_HAT, sizeof(double) * P);
+  xs[SM_S] = x[ST_S];
+}
+
+static void scatter_small(double* x, const double* xs) {
+  memcpy(x + ST_Q, xs + SM_Q, sizeof(double) * 6);
+  memcpy(x + ST_THETA_HAT, xs + SM_THETA_HAT, sizeof(double) * P);
+  x[ST_S] = xs[SM_S];
+}
 
 /* out[0..8) = sum_r a[r] Y[r, 0..8): eight sums kept in registers over the NR rows */
 static void block8(double* restrict out, const double* restrict a, const double* restrict Y) {
@@ -116,7 +163,7 @@ static void stage_update(const double* Gamma, const double* Yp, double cp, const
                          double alpha, double* theta_dot, double* Y, double* work) {
   double* g = work + W_G;
   double* td = theta_dot;
-  double* Ypg = work + W_LR;
+  double* Ypg = work + W_LOWRANK;
   double* M = Ypg + 2 * NR;
   int i, j, r, kk;
   for (j = 0; j < P; ++j) {
@@ -201,8 +248,8 @@ void vsgen_fixed_camera_update_terms(const double* Gamma, const double* W3_nz, c
 static int project_stage(const double* Gamma, const double* Yp, double cp, const double* Zd_nz,
                          const double* z_hat, double eps, double* theta_dot, double* work) {
   double* Ga = work + W_GA;
-  double* scales = work + W_SC;                  /* theta_dot -= scales[i] Gamma_s a_i */
-  double* Ypa = work + W_LR + NR;
+  double* scales = work + W_SCALES;              /* theta_dot -= scales[i] Gamma_s a_i */
+  double* Ypa = work + W_LOWRANK + NR;
   int i, j, r, kk, count = 0;
   for (i = 0; i < NPTS; ++i) {
     double slope = 0.0, denom = 0.0, scale;
@@ -239,26 +286,28 @@ int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const d
   return project_stage(Gamma, 0, 0.0, Zd_nz, z_hat, eps, theta_dot, work);
 }
 
-/* core: u, p_hat, z_hat, W3 (at the unsaturated u), Wbar, Zd; returns the saturation scale */
-static double run_core(const double* R_r, const double* x_r, const double* J_r, const double* p,
-                       const double* p_d, const double* theta_hat, double k, double u_max,
-                       double* u, double* p_hat, double* z_hat, double* nz,
-                       double* work, long long* iwork) {
+/* core: u, p_hat, z_hat, W3 (at the unsaturated u), Wbar, Zd; the saturation scale into
+ * *scale. Returns 0, or vsgen_fixed_camera_ERR_CORE when the CasADi function reports a failure. */
+static int run_core(const double* R_r, const double* x_r, const double* J_r, const double* p,
+                    const double* p_d, const double* theta_hat, double k, double u_max,
+                    double* u, double* p_hat, double* z_hat, double* nz, double* scale,
+                    double* work, long long* iwork) {
   const double* arg[7];
   double* res[6];
-  double kk = k, umax = 0.0, scale = 1.0;
+  double kk = k, umax = 0.0;
   int i;
   arg[0] = R_r; arg[1] = x_r; arg[2] = J_r; arg[3] = p; arg[4] = p_d; arg[5] = theta_hat; arg[6] = &kk;
   res[0] = u; res[1] = p_hat; res[2] = z_hat;
   res[3] = nz; res[4] = nz + 192; res[5] = nz + 192 + 208;
-  vsgen_fixed_camera_core(arg, res, iwork, work + W_CASADI, 0);
+  *scale = 1.0;
+  if (vsgen_fixed_camera_core(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_CORE;
   for (i = 0; i < 6; ++i) umax = fabs(u[i]) > umax ? fabs(u[i]) : umax;
   if (u_max > 0.0 && umax > u_max) {
-    scale = u_max / umax;                         /* W3 is linear in u: rescale it too */
-    for (i = 0; i < 6; ++i) u[i] *= scale;
-    for (i = 0; i < 192; ++i) nz[i] *= scale;
+    *scale = u_max / umax;                        /* W3 is linear in u: rescale it too */
+    for (i = 0; i < 6; ++i) u[i] *= *scale;
+    for (i = 0; i < 192; ++i) nz[i] *= *scale;
   }
-  return scale;
+  return 0;
 }
 
 int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, const double* J_r,
@@ -269,29 +318,52 @@ int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, con
   double* nz = work + W_NZ;
   double* e = work + W_VEC;
   double* pt = e + NR;
-  int r;
-  run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, work, iwork);
+  double scale;
+  int r, status;
+  status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, &scale,
+                    work, iwork);
+  if (status != 0) return status;
   for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; }
   vsgen_fixed_camera_update_terms(Gamma, nz, nz + 192, e, pt, alpha, theta_dot, Gamma_dot, work);
   return 0;
 }
 
-/* The closed-loop vector field at one stage. xs = [q, theta_hat, s] (NS entries); the stage's
- * gain is Gamma_s = Gamma - cp Yp' Yp. Writes ds = d/dt [q, theta_hat, s] and Y = Wbar Gamma_s
- * (so that d Gamma_s/dt = -2 Y' Y). With s = Θ̃ᵀ Γ⁻¹ Θ̃ (for V):
+int vsgen_fixed_camera_estimator_update(double* theta_hat, double* Gamma, const double* theta_dot,
+                               const double* Gamma_dot, const double* z_hat, double eps,
+                               double dt, int* n_projected, double* work) {
+  double* td = work + W_G;                        /* free again after controller_step */
+  const double* Zd_nz = work + W_NZ + 192 + 208;
+  int i, j, n_proj;
+  if (!(dt >= 0.0)) return vsgen_fixed_camera_ERR_ARGUMENT;
+  memcpy(td, theta_dot, sizeof(double) * P);
+  n_proj = project_stage(Gamma, 0, 0.0, Zd_nz, z_hat, eps, td, work);
+  if (n_projected) *n_projected = n_proj;
+  for (j = 0; j < P; ++j) theta_hat[j] += dt * td[j];
+  for (j = 0; j < P; ++j)                         /* upper triangle, mirrored: exactly symmetric */
+    for (i = 0; i <= j; ++i) {
+      const double v = Gamma[(long)j * P + i] + dt * Gamma_dot[(long)j * P + i];
+      Gamma[(long)j * P + i] = v;
+      Gamma[(long)i * P + j] = v;
+    }
+  return 0;
+}
+
+/* The closed-loop vector field at one stage. xs is the small state (SM_ layout); the stage's
+ * gain is Gamma_s = Gamma - cp Yp' Yp. Writes ds = d/dt xs and Y = Wbar Gamma_s (so that
+ * d Gamma_s/dt = -2 Y' Y). With s = Θ̃ᵀ Γ⁻¹ Θ̃ (for V):
  * ds/dt = 2|W̄Θ̃|² − 2Θ̃ᵀΓ⁻¹ dΘ̂/dt and Γ⁻¹ dΘ̂/dt = g − Σ scales_i a_i (eqs. 44, 48), so no
- * p×p inverse is needed. The true Θ follows the other parameters. */
+ * p×p inverse is needed. The true Θ follows the other parameters. Returns 0 or the code of
+ * the CasADi function that failed. */
 static int stage_eval(const double* xs, const double* Gamma, const double* Yp, double cp,
                       const double* params, double* ds, double* Y, double* info,
                       double* work, long long* iwork) {
-  const double* q = xs;
-  const double* theta_hat = xs + 6;
-  const double* A_bar = params;
-  const double* dh = params + 18 + 3 * NPTS;
-  const double* p_d = dh + 24;
-  const double k = p_d[NR], alpha = p_d[NR + 1], eps = p_d[NR + 2], u_max = p_d[NR + 3];
-  const int adapt = p_d[NR + 4] != 0.0;
-  const double* theta = p_d + NR + 5;
+  const double* q = xs + SM_Q;
+  const double* theta_hat = xs + SM_THETA_HAT;
+  const double* p_d = params + PAR_P_D;
+  const double k = params[PAR_K], alpha = params[PAR_ALPHA], eps = params[PAR_EPSILON];
+  const double u_max = params[PAR_U_MAX];
+  const int adapt = params[PAR_ADAPT] != 0.0;
+  const double* theta = params + PAR_THETA;
   double* nz = work + W_NZ;
   double* R_r = work + W_VEC;
   double* x_r = R_r + 9;
@@ -301,32 +373,36 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   double* u = z + NPTS;
   double* e = u + 6;
   double* pt = e + NR;
-  double* p_hat = info + 6 + NR + NPTS;
-  double* z_hat = p_hat + NR;
+  double* p_hat = info + INFO_P_HAT;
+  double* z_hat = info + INFO_Z_HAT;
   const double* arg[7];
   double* res[6];
   double scale;
-  int r, n_proj = 0;
-  arg[0] = q; arg[1] = dh; arg[2] = dh + 6; arg[3] = dh + 12; arg[4] = dh + 18;
+  int r, status, n_proj = 0;
+  arg[0] = q; arg[1] = params + PAR_DH_A; arg[2] = params + PAR_DH_D;
+  arg[3] = params + PAR_DH_ALPHA; arg[4] = params + PAR_DH_OFFSET;
   res[0] = R_r; res[1] = x_r;
-  vsgen_fixed_camera_fkine(arg, res, iwork, work + W_CASADI, 0);
+  if (vsgen_fixed_camera_fkine(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_FKINE;
   res[0] = J_r;
-  vsgen_fixed_camera_jacob0(arg, res, iwork, work + W_CASADI, 0);
-  arg[0] = A_bar; arg[1] = A_bar + 6; arg[2] = A_bar + 15; arg[3] = A_bar + 18; arg[4] = R_r; arg[5] = x_r;
+  if (vsgen_fixed_camera_jacob0(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_JACOB0;
+  arg[0] = params + PAR_A_BAR; arg[1] = params + PAR_R_C; arg[2] = params + PAR_P_C;
+  arg[3] = params + PAR_X_P; arg[4] = R_r; arg[5] = x_r;
   res[0] = p; res[1] = z;
-  vsgen_fixed_camera_pixels(arg, res, iwork, work + W_CASADI, 0);
-  scale = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, work, iwork);
-  for (r = 0; r < 6; ++r) ds[r] = u[r];
+  if (vsgen_fixed_camera_pixels(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_PIXELS;
+  status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, &scale,
+                    work, iwork);
+  if (status != 0) return status;
+  for (r = 0; r < 6; ++r) ds[SM_Q + r] = u[r];
   if (adapt) {
     const double* Wbar_nz = nz + 192;
     const double* Zd_nz = nz + 192 + 208;
     const double* g = work + W_G;
-    const double* scales = work + W_SC;
+    const double* scales = work + W_SCALES;
     double wt[NR], sdot = 0.0;
     int i, j, kk;
     for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; wt[r] = 0.0; }
-    stage_update(Gamma, Yp, cp, nz, Wbar_nz, e, pt, alpha, ds + 6, Y, work);
-    n_proj = project_stage(Gamma, Yp, cp, Zd_nz, z_hat, eps, ds + 6, work);
+    stage_update(Gamma, Yp, cp, nz, Wbar_nz, e, pt, alpha, ds + SM_THETA_HAT, Y, work);
+    n_proj = project_stage(Gamma, Yp, cp, Zd_nz, z_hat, eps, ds + SM_THETA_HAT, work);
     for (j = 0; j < P; ++j) {
       const double tj = theta[j] - theta_hat[j];
       for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk) wt[WB_row[kk]] += Wbar_nz[kk] * tj;
@@ -338,16 +414,17 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
         for (kk = ZD_rowptr[i]; kk < ZD_rowptr[i + 1]; ++kk)
           sdot += 2.0 * scales[i] * Zd_nz[ZD_rnz[kk]]
                   * (theta[ZD_rcol[kk]] - theta_hat[ZD_rcol[kk]]);
-    ds[NS - 1] = sdot;
+    ds[SM_S] = sdot;
   } else {
-    memset(ds + 6, 0, sizeof(double) * (NS - 6));
+    memset(ds + SM_THETA_HAT, 0, sizeof(double) * P);
+    ds[SM_S] = 0.0;
     memset(Y, 0, sizeof(double) * NR * PP);
   }
-  memcpy(info, u, sizeof(double) * 6);
-  memcpy(info + 6, p, sizeof(double) * NR);
-  memcpy(info + 6 + NR, z, sizeof(double) * NPTS);
-  info[6 + 2 * NR + 2 * NPTS] = scale;
-  info[7 + 2 * NR + 2 * NPTS] = (double)n_proj;
+  memcpy(info + INFO_U, u, sizeof(double) * 6);
+  memcpy(info + INFO_P, p, sizeof(double) * NR);
+  memcpy(info + INFO_Z, z, sizeof(double) * NPTS);
+  info[INFO_SCALE] = scale;
+  info[INFO_PROJECTIONS] = (double)n_proj;
   return 0;
 }
 
@@ -378,13 +455,19 @@ int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot,
   double* Y = work + W_YS;
   double* ds = work + W_STAGES;
   double* xs = ds + NS;
-  memcpy(xs, x, sizeof(double) * (6 + P));
-  xs[NS - 1] = x[NX - 1];
-  stage_eval(xs, x + 6 + P, 0, 0.0, params, ds, Y, info, work, iwork);
-  memcpy(x_dot, ds, sizeof(double) * (6 + P));
-  x_dot[NX - 1] = ds[NS - 1];
-  gamma_dot(x_dot + 6 + P, Y);
+  int status;
+  gather_small(xs, x);
+  status = stage_eval(xs, x + ST_GAMMA, 0, 0.0, params, ds, Y, info, work, iwork);
+  if (status != 0) return status;
+  scatter_small(x_dot, ds);
+  gamma_dot(x_dot + ST_GAMMA, Y);
   return 0;
+}
+
+/* xs = x0 + c k over the small state */
+static void stage_point(double* xs, const double* x0, double c, const double* k) {
+  int i;
+  for (i = 0; i < NS; ++i) xs[i] = x0[i] + c * k[i];
 }
 
 /* RK4 (method 0) or Euler (1). The Gamma part never forms the stage matrices: stage s has
@@ -392,46 +475,48 @@ int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot,
  * w = (1, 2, 2, 1): the same RK4, in exact arithmetic, with a fraction of the memory traffic. */
 int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt, int method,
                        double* x_next, double* info, double* work, long long* iwork) {
-  const double* Gamma = x + 6 + P;
+  const double* Gamma = x + ST_GAMMA;
   double* Ys = work + W_YS;
   double* k1 = work + W_STAGES;
   double* k2 = k1 + NS;
   double* k3 = k2 + NS;
   double* k4 = k3 + NS;
   double* xs = k4 + NS;
-  double scratch[32];
+  double* x0 = xs + NS;
+  double scratch[INFO_SIZE];
   double c[4 * NR];
   const long YB = (long)NR * PP;
-  int i, r;
-  memcpy(xs, x, sizeof(double) * (6 + P));
-  xs[NS - 1] = x[NX - 1];
-  stage_eval(xs, Gamma, 0, 0.0, params, k1, Ys, info, work, iwork);
-  if (method == 1) {
-    for (i = 0; i < 6 + P; ++i) x_next[i] = x[i] + dt * k1[i];
-    x_next[NX - 1] = x[NX - 1] + dt * k1[NS - 1];
+  int i, r, status;
+  if (method != vsgen_fixed_camera_RK4 && method != vsgen_fixed_camera_EULER) return vsgen_fixed_camera_ERR_METHOD;
+  gather_small(x0, x);
+  status = stage_eval(x0, Gamma, 0, 0.0, params, k1, Ys, info, work, iwork);
+  if (status != 0) return status;
+  if (method == vsgen_fixed_camera_EULER) {
+    stage_point(xs, x0, dt, k1);
+    scatter_small(x_next, xs);
     for (r = 0; r < NR; ++r) c[r] = -2.0 * dt;
     for (r = NR; r < 4 * NR; ++r) c[r] = 0.0;
     memset(Ys + YB, 0, sizeof(double) * 3 * YB);
-    sym_update(x_next + 6 + P, Gamma, Ys, c, work + W_A);
+    sym_update(x_next + ST_GAMMA, Gamma, Ys, c, work + W_A);
     return 0;
   }
-  for (i = 0; i < NS - 1; ++i) xs[i] = x[i] + 0.5 * dt * k1[i];
-  xs[NS - 1] = x[NX - 1] + 0.5 * dt * k1[NS - 1];
-  stage_eval(xs, Gamma, Ys, dt, params, k2, Ys + YB, scratch, work, iwork);
-  for (i = 0; i < NS - 1; ++i) xs[i] = x[i] + 0.5 * dt * k2[i];
-  xs[NS - 1] = x[NX - 1] + 0.5 * dt * k2[NS - 1];
-  stage_eval(xs, Gamma, Ys + YB, dt, params, k3, Ys + 2 * YB, scratch, work, iwork);
-  for (i = 0; i < NS - 1; ++i) xs[i] = x[i] + dt * k3[i];
-  xs[NS - 1] = x[NX - 1] + dt * k3[NS - 1];
-  stage_eval(xs, Gamma, Ys + 2 * YB, 2.0 * dt, params, k4, Ys + 3 * YB, scratch, work, iwork);
-  for (i = 0; i < 6 + P; ++i) x_next[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-  x_next[NX - 1] = x[NX - 1] + dt / 6.0 * (k1[NS - 1] + 2.0 * k2[NS - 1] + 2.0 * k3[NS - 1] + k4[NS - 1]);
+  stage_point(xs, x0, 0.5 * dt, k1);
+  status = stage_eval(xs, Gamma, Ys, dt, params, k2, Ys + YB, scratch, work, iwork);
+  if (status != 0) return status;
+  stage_point(xs, x0, 0.5 * dt, k2);
+  status = stage_eval(xs, Gamma, Ys + YB, dt, params, k3, Ys + 2 * YB, scratch, work, iwork);
+  if (status != 0) return status;
+  stage_point(xs, x0, dt, k3);
+  status = stage_eval(xs, Gamma, Ys + 2 * YB, 2.0 * dt, params, k4, Ys + 3 * YB, scratch, work, iwork);
+  if (status != 0) return status;
+  for (i = 0; i < NS; ++i) xs[i] = x0[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+  scatter_small(x_next, xs);
   for (r = 0; r < NR; ++r) {
     c[r] = -dt / 3.0;
     c[NR + r] = c[2 * NR + r] = -2.0 * dt / 3.0;
     c[3 * NR + r] = -dt / 3.0;
   }
-  sym_update(x_next + 6 + P, Gamma, Ys, c, work + W_A);
+  sym_update(x_next + ST_GAMMA, Gamma, Ys, c, work + W_A);
   return 0;
 }
 
@@ -440,12 +525,13 @@ int vsgen_fixed_camera_sim_run(const double* x0, const double* params, double dt
                       double* work, long long* iwork) {
   const double* src = x0;
   double* dst = x_final;
-  int k;
+  int k, status;
+  if (method != vsgen_fixed_camera_RK4 && method != vsgen_fixed_camera_EULER) return vsgen_fixed_camera_ERR_METHOD;
   for (k = 0; k < n_steps; ++k) {
-    double* row = log_small + (long)k * NS;
-    memcpy(row, src, sizeof(double) * (6 + P));
-    row[NS - 1] = src[NX - 1];
-    vsgen_fixed_camera_sim_step(src, params, dt, method, dst, log_info + (long)k * 32, work, iwork);
+    gather_small(log_small + (long)k * NS, src);
+    status = vsgen_fixed_camera_sim_step(src, params, dt, method, dst, log_info + (long)k * INFO_SIZE,
+                                work, iwork);
+    if (status != 0) return status;
     src = dst;
     dst = dst == x_final ? x_buf : x_final;
   }

@@ -13,13 +13,64 @@ extern "C" {
 #define vsgen_fixed_camera_P 120
 #define vsgen_fixed_camera_N 4
 #define vsgen_fixed_camera_NR 8
-#define vsgen_fixed_camera_N_STATE 14527   /* q(6), theta_hat(p), Gamma(p*p), s = Theta~' Gamma^-1 Theta~ (1) */
-#define vsgen_fixed_camera_N_PARAMS 187 /* A_bar(6), R_c(9), p_c(3), x_p(3N), dh a,d,alpha,offset(24), p_d(2N), k, alpha, eps, u_max, adapt, Theta(p) */
-#define vsgen_fixed_camera_N_INFO 32     /* u(6), p(2N), z(N), p_hat(2N), z_hat(N), scale, projections */
+
+/* The layouts of the blocks the caller passes (offsets in doubles; written by vsgen derive from
+ * its layout table, also in manifest.json under kernel.layout). Matrices are column-major;
+ * dh_* are the six Denavit-Hartenberg a, d, alpha, offset; adapt is 0 or 1 (frozen or adaptive
+ * estimate); Theta is the true parameter vector (for s only); s = Theta~' Gamma^-1 Theta~. */
+#define vsgen_fixed_camera_PARAM_A_BAR 0
+#define vsgen_fixed_camera_PARAM_R_C 6
+#define vsgen_fixed_camera_PARAM_P_C 15
+#define vsgen_fixed_camera_PARAM_X_P 18
+#define vsgen_fixed_camera_PARAM_DH_A 30
+#define vsgen_fixed_camera_PARAM_DH_D 36
+#define vsgen_fixed_camera_PARAM_DH_ALPHA 42
+#define vsgen_fixed_camera_PARAM_DH_OFFSET 48
+#define vsgen_fixed_camera_PARAM_P_D 54
+#define vsgen_fixed_camera_PARAM_K 62
+#define vsgen_fixed_camera_PARAM_ALPHA 63
+#define vsgen_fixed_camera_PARAM_EPSILON 64
+#define vsgen_fixed_camera_PARAM_U_MAX 65
+#define vsgen_fixed_camera_PARAM_ADAPT 66
+#define vsgen_fixed_camera_PARAM_THETA 67
+#define vsgen_fixed_camera_PARAM_SIZE 187
+#define vsgen_fixed_camera_STATE_Q 0
+#define vsgen_fixed_camera_STATE_THETA_HAT 6
+#define vsgen_fixed_camera_STATE_GAMMA 126
+#define vsgen_fixed_camera_STATE_S 14526
+#define vsgen_fixed_camera_STATE_SIZE 14527
+#define vsgen_fixed_camera_SMALL_Q 0
+#define vsgen_fixed_camera_SMALL_THETA_HAT 6
+#define vsgen_fixed_camera_SMALL_S 126
+#define vsgen_fixed_camera_SMALL_SIZE 127
+#define vsgen_fixed_camera_INFO_U 0
+#define vsgen_fixed_camera_INFO_P 6
+#define vsgen_fixed_camera_INFO_Z 14
+#define vsgen_fixed_camera_INFO_P_HAT 18
+#define vsgen_fixed_camera_INFO_Z_HAT 26
+#define vsgen_fixed_camera_INFO_SCALE 30
+#define vsgen_fixed_camera_INFO_PROJECTIONS 31
+#define vsgen_fixed_camera_INFO_SIZE 32
+#define vsgen_fixed_camera_N_STATE vsgen_fixed_camera_STATE_SIZE
+#define vsgen_fixed_camera_N_PARAMS vsgen_fixed_camera_PARAM_SIZE
+#define vsgen_fixed_camera_N_INFO vsgen_fixed_camera_INFO_SIZE
+#define vsgen_fixed_camera_N_SMALL vsgen_fixed_camera_SMALL_SIZE
+
+/* Integration methods of sim_step and sim_run, and the return codes of the entry points: 0 on
+ * success, else the stage that failed (a CasADi function's error, or a refused argument). */
+#define vsgen_fixed_camera_RK4 0
+#define vsgen_fixed_camera_EULER 1
+#define vsgen_fixed_camera_OK 0
+#define vsgen_fixed_camera_ERR_FKINE 1  /* fkine */
+#define vsgen_fixed_camera_ERR_JACOB0 2  /* jacob0 */
+#define vsgen_fixed_camera_ERR_PIXELS 3  /* pixels */
+#define vsgen_fixed_camera_ERR_CORE 4  /* core */
+#define vsgen_fixed_camera_ERR_METHOD 5  /* unknown integration method */
+#define vsgen_fixed_camera_ERR_ARGUMENT 6  /* invalid argument */
 
 /* Sizes of the work arrays the caller provides (doubles, long longs), also as constants for
  * static allocation. */
-#define vsgen_fixed_camera_WORK_SIZE 10371
+#define vsgen_fixed_camera_WORK_SIZE 10498
 #define vsgen_fixed_camera_IWORK_SIZE 1
 int vsgen_fixed_camera_work_size(void);
 int vsgen_fixed_camera_iwork_size(void);
@@ -36,26 +87,40 @@ int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const d
                       double* theta_dot, double* work);
 
 /* One controller step: u of (27) (scaled so that |u|_inf <= u_max when u_max > 0), p_hat and
- * z_hat of (36), the update law (44) before projection, and Gamma_dot of (49). Returns 0. */
+ * z_hat of (36), the update law (44) before projection, and Gamma_dot of (49). Returns 0 or
+ * vsgen_fixed_camera_ERR_CORE. */
 int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, const double* J_r,
                               const double* p, const double* p_d, const double* theta_hat,
                               const double* Gamma, double k, double alpha, double u_max,
                               double* u, double* p_hat, double* z_hat, double* theta_dot,
                               double* Gamma_dot, double* work, long long* iwork);
 
+/* One explicit Euler step of the update law over dt, after a controller_step at the same state
+ * with the same work array (it reads the depth regressor Zd that controller_step left there):
+ * the projection of (44) keeping every predicted depth W2 Theta_hat_2i >= eps applied to a copy
+ * of theta_dot, then theta_hat += dt theta_dot and Gamma += dt Gamma_dot (49), Gamma kept
+ * exactly symmetric (upper triangle mirrored). theta_hat and Gamma are updated in place;
+ * *n_projected (if not NULL) receives the number of active depth constraints. Returns 0, or
+ * vsgen_fixed_camera_ERR_ARGUMENT when dt is negative or NaN. */
+int vsgen_fixed_camera_estimator_update(double* theta_hat, double* Gamma, const double* theta_dot,
+                               const double* Gamma_dot, const double* z_hat, double eps,
+                               double dt, int* n_projected, double* work);
+
 /* The closed-loop vector field: plant q_dot = u, control (27), projected (44), (49), and the
- * rate of s = Theta~' Gamma^-1 Theta~ from (48) for the Lyapunov function (Theta in params). */
+ * rate of s = Theta~' Gamma^-1 Theta~ from (48) for the Lyapunov function (Theta in params).
+ * Returns 0 or the failed stage's code. */
 int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
                   double* work, long long* iwork);
 
-/* One fixed step (method 0: RK4, 1: Euler); info describes the state at the start. */
+/* One fixed step (method vsgen_fixed_camera_RK4 or vsgen_fixed_camera_EULER); info describes the state at the
+ * start. Returns 0, vsgen_fixed_camera_ERR_METHOD for any other method, or the failed stage's code. */
 int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt, int method,
                        double* x_next, double* info, double* work, long long* iwork);
 
-/* n_steps fixed steps from x0 into x_final (x_buf: NX doubles of scratch). Row k of log_small
- * (NS = 6 + p + 1 entries: q, theta_hat, s) and of log_info (N_INFO entries) describe the
- * state at the start of step k. */
-#define vsgen_fixed_camera_N_SMALL (6 + 120 + 1)
+/* n_steps fixed steps from x0 into x_final (x_buf: N_STATE doubles of scratch). Row k of
+ * log_small (N_SMALL entries, the SMALL_ layout) and of log_info (N_INFO entries) describe the
+ * state at the start of step k. Returns 0 or the first failure's code (the rows before it are
+ * written). */
 int vsgen_fixed_camera_sim_run(const double* x0, const double* params, double dt, int method, int n_steps,
                       double* x_final, double* log_small, double* log_info, double* x_buf,
                       double* work, long long* iwork);

@@ -12,12 +12,26 @@ from vsgen.runtime.backends.manifest import Manifest, load_manifest
 BACKENDS = ("c", "casadi", "numpy")
 
 
-def load_backend(configuration: str, backend: str = "c", **options) -> Backend:
-    """The functions of ``configuration`` on the chosen backend."""
-    manifest = load_manifest()
+def load_backend(configuration: str, backend: str = "c", *, allow_modified: bool = False,
+                 manifest: Manifest | None = None, **options) -> Backend:
+    """The functions of ``configuration`` on the chosen backend.
+
+    Every generated file of the configuration is first checked against the sha256 sums in
+    manifest.json: a modified one raises ProvenanceError (exit code 2) naming it, unless
+    ``allow_modified`` (then ``backend.provenance()["modified_files"]`` lists it)."""
+    if backend not in BACKENDS:
+        raise BackendError(f"backend '{backend}' is not known; allowed: {', '.join(BACKENDS)}")
+    manifest = manifest or load_manifest()
     if configuration not in manifest.configurations:
         raise BackendError(f"configuration '{configuration}' is not in the generated manifest; "
                            f"allowed: {', '.join(sorted(manifest.configurations))}")
+    modified = manifest.check_provenance(configuration, allow_modified)
+    be = _construct(manifest, configuration, backend, options)
+    be.modified_files = modified
+    return be
+
+
+def _construct(manifest: Manifest, configuration: str, backend: str, options: dict) -> Backend:
     if backend == "c":
         from vsgen.runtime.backends.c_backend import CBackend
         return CBackend(manifest, configuration, **options)
@@ -27,7 +41,7 @@ def load_backend(configuration: str, backend: str = "c", **options) -> Backend:
     if backend == "numpy":
         from vsgen.runtime.backends.numpy_backend import NumpyBackend
         return NumpyBackend(manifest, configuration)
-    raise BackendError(f"backend '{backend}' is not known; allowed: {', '.join(BACKENDS)}")
+    raise AssertionError(backend)  # pragma: no cover (checked above)
 
 
 __all__ = ["load_backend", "Backend", "BackendError", "ClosedLoopState", "Manifest", "BACKENDS"]

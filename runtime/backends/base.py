@@ -6,8 +6,10 @@ BackendError naming the function, the input and the expected shape.
 """
 from __future__ import annotations
 
+import platform
 from dataclasses import dataclass
-from typing import Callable
+from importlib import metadata
+from typing import Any, Callable
 
 import numpy as np
 
@@ -115,6 +117,25 @@ class Backend:
         self.layout = manifest.layout(configuration)
         self.p = self.spec["sizes"]["p"]
         self.n_points = self.spec["sizes"]["N"]
+        self.modified_files: list[str] = []     # set by load_backend(..., allow_modified=True)
+
+    def _build_info(self) -> dict[str, Any]:
+        """What built the code this backend runs (the C backend adds its library)."""
+        return {"library_sha256": None, "compiler": None, "flags": None}
+
+    def provenance(self) -> dict[str, Any]:
+        """Which code ran, and on what: versions, hashes, the modified generated files."""
+        def version(dist: str) -> str | None:
+            try:
+                return metadata.version(dist)
+            except metadata.PackageNotFoundError:
+                return None
+        from vsgen import __version__  # noqa: PLC0415 (the top package imports the runtime lazily)
+        return {"vsgen_version": __version__, "backend": self.name,
+                "manifest_sha256": self.manifest.sha256, **self._build_info(),
+                "python": platform.python_version(), "numpy": np.__version__,
+                "casadi": version("casadi"), "platform": platform.platform(),
+                "modified_files": list(self.modified_files)}
 
     # -- to be provided by each backend: callables on checked, natural-shape arrays --------
     def _impl(self, fn: str) -> Callable[..., tuple]:

@@ -7,7 +7,7 @@ import ctypes as ct
 import numpy as np
 
 from vsgen.runtime.backends.base import Backend, BackendError, ClosedLoopState
-from vsgen.runtime.backends.compile import library
+from vsgen.runtime.backends.compile import build
 
 DP = ct.POINTER(ct.c_double)
 LP = ct.POINTER(ct.c_longlong)
@@ -50,7 +50,8 @@ class CBackend(Backend):
         super().__init__(manifest, configuration)
         folder = manifest.root / configuration
         sources = [folder / s for s in self.spec["c_sources"]]
-        self.library_path = library(sources, folder, self.spec["c_prefix"], flags)
+        self.library = build(sources, folder, self.spec["c_prefix"], flags)
+        self.library_path = self.library.path
         try:
             self.lib = ct.CDLL(str(self.library_path))
         except OSError as exc:
@@ -66,6 +67,11 @@ class CBackend(Backend):
         self._robot_fns = {n: _CFunction(self.lib, f"{prefix}_{n}", [6] * 5, o)
                            for n, o in (("fkine", [9, 3]), ("jacob0", [36]))}
         self.prefix = prefix
+
+    def _build_info(self) -> dict:
+        lib = self.library
+        return {"library_sha256": lib.sha256, "compiler": f"{lib.compiler}: {lib.compiler_version}",
+                "flags": " ".join(lib.flags)}
 
     def _check_sizes(self, fn: str, prefix: str) -> None:
         n_in = getattr(self.lib, f"{prefix}_{fn}_n_in")
@@ -100,6 +106,47 @@ class CBackend(Backend):
                            theta)
 
 
+# the canonical state order of ClosedLoopState and of the small log rows
+STATE_ORDER = ("q", "theta_hat", "Gamma", "s")
+SMALL_ORDER = ("q", "theta_hat", "s")
+
+
+class KernelLayout:
+    """The kernel's blocks by name, from the manifest's ``kernel.layout``: packs parameters,
+    views info and log rows, and maps the state to ClosedLoopState's order."""
+
+    def __init__(self, kern: dict):
+        self.blocks = {b: {e["name"]: (int(e["offset"]), int(e["size"])) for e in entries}
+                       for b, entries in kern["layout"].items()}
+
+    def size(self, block: str) -> int:
+        return sum(n for _, n in self.blocks[block].values())
+
+    def pack(self, block: str, values: dict[str, np.ndarray]) -> np.ndarray:
+        """One flat block from arrays by name (column-major); every entry must be given."""
+        entries = self.blocks[block]
+        if set(values) != set(entries):
+            raise BackendError(f"kernel {block}: got {sorted(values)}, the layout has {sorted(entries)}")
+        out = np.empty(self.size(block))
+        for name, (offset, n) in entries.items():
+            v = np.asarray(values[name], float).ravel(order="F")
+            if v.size != n:
+                raise BackendError(f"kernel {block} entry '{name}': {v.size} values, the layout says {n}")
+            out[offset:offset + n] = v
+        return out
+
+    def view(self, block: str, flat: np.ndarray, name: str) -> np.ndarray:
+        """Entry ``name`` of a block (the last axis of ``flat``), as a view."""
+        offset, n = self.blocks[block][name]
+        return flat[..., offset:offset + n]
+
+    def order(self, block: str, canonical: tuple[str, ...]) -> np.ndarray | None:
+        """Indices taking the kernel's block to the canonical order (None: already in it)."""
+        idx = np.concatenate([np.arange(o, o + n) for o, n in
+                              (self.blocks[block][name] for name in canonical)])
+        return None if np.array_equal(idx, np.arange(idx.size)) else idx
+
+
 class CClosedLoop:
     """The whole RK4/Euler step in the generated kernel: one C call per step."""
 
@@ -107,6 +154,8 @@ class CClosedLoop:
                  theta=None):
         kern = be.spec["kernel"]
         self.p, self.n = be.p, be.n_points
+        self.errors = kern["errors"]
+        self.methods = kern["methods"]
         lib, pre = be.lib, be.prefix
         for fn in ("work_size", "iwork_size"):
             getattr(lib, f"{pre}_{fn}").restype = ct.c_int
@@ -117,16 +166,16 @@ class CClosedLoop:
                                f"`vsgen derive` and delete {be.library_path}")
         self.work = np.zeros(size)
         self.iwork = np.zeros(getattr(lib, f"{pre}_iwork_size")(), dtype=np.int64)
-        self.params = np.concatenate([
-            np.asarray(A_bar, float).ravel(order="F"), np.asarray(R_c, float).ravel(order="F"),
-            np.asarray(p_c, float).ravel(), np.asarray(x_p, float).ravel(order="F"),
-            dh.a, dh.d, dh.alpha, dh.offset, np.asarray(p_d, float),
-            [k, alpha, epsilon, u_max, 1.0 if adapt else 0.0],
-            np.zeros(be.p) if theta is None else np.asarray(theta, float)])
+        self.layout = lay = KernelLayout(kern)
+        self.params = lay.pack("params", {
+            "A_bar": A_bar, "R_c": R_c, "p_c": p_c, "x_p": x_p, "dh_a": dh.a, "dh_d": dh.d,
+            "dh_alpha": dh.alpha, "dh_offset": dh.offset, "p_d": p_d, "k": k, "alpha": alpha,
+            "epsilon": epsilon, "u_max": u_max, "adapt": 1.0 if adapt else 0.0,
+            "Theta": np.zeros(be.p) if theta is None else theta})
         self.theta = None if theta is None else np.asarray(theta, float)
-        if self.params.size != kern["n_params"]:
-            raise BackendError(f"closed loop: {self.params.size} parameters, the kernel expects {kern['n_params']}")
         self.n_state, self.n_info = kern["n_state"], kern["n_info"]
+        self._to_state = lay.order("state", STATE_ORDER)       # kernel -> ClosedLoopState
+        self._from_state = None if self._to_state is None else np.argsort(self._to_state)
         self.info = np.zeros(self.n_info)
         self._step = getattr(lib, f"{pre}_sim_step")
         # raw addresses (c_void_p) keep the per-step call cheap; the arrays are kept alive here
@@ -144,45 +193,70 @@ class CClosedLoop:
     def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
         return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
+    def _method(self, method: str) -> int:
+        if method not in self.methods:
+            raise BackendError(f"integration method '{method}' is not known; allowed: "
+                               f"{', '.join(sorted(self.methods))}")
+        return int(self.methods[method])
+
+    def _check(self, entry: str, status: int) -> None:
+        """BackendError naming the kernel entry point and the stage that failed."""
+        if status == 0:
+            return
+        err = self.errors.get(str(status))
+        what = (f"the generated function {err['function']} returned an error" if err and err["function"]
+                else err["what"] if err else f"unknown return code {status}")
+        raise BackendError(f"kernel {entry} failed (code {status}): {what}")
+
+    def _kernel_x(self, state: ClosedLoopState) -> np.ndarray:
+        x = np.ascontiguousarray(state.x, dtype=float)
+        return x if self._from_state is None else x[self._from_state]
+
+    def _state(self, x: np.ndarray) -> ClosedLoopState:
+        return ClosedLoopState(x if self._to_state is None else x[self._to_state], self.p)
+
     def _info(self, info: np.ndarray) -> dict:
-        """Views into this step's own info array (no copies)."""
-        n = self.n
-        p = info[6:6 + 2 * n]
-        return {"u": info[:6], "p": p, "z": info[6 + 2 * n:6 + 3 * n],
-                "p_hat": info[6 + 3 * n:6 + 5 * n], "z_hat": info[6 + 5 * n:6 + 6 * n],
-                "e": p - self._p_d, "scale": float(info[6 + 6 * n]),
-                "proj_active": int(info[7 + 6 * n])}
+        """Views into this step's own info array (no copies), by the layout's names."""
+        lay = self.layout
+        v = {name: lay.view("info", info, name) for name in ("u", "p", "z", "p_hat", "z_hat")}
+        return {**v, "e": v["p"] - self._p_d, "scale": float(lay.view("info", info, "scale")[0]),
+                "proj_active": int(lay.view("info", info, "projections")[0])}
 
     def step(self, state: ClosedLoopState, dt: float, method: str = "rk4"):
+        code = self._method(method)
         x_next = np.empty(self.n_state)
         info = np.empty(self.n_info)
-        x = state.x if state.x.flags.c_contiguous else np.ascontiguousarray(state.x)
-        self._step(x.ctypes.data, self._pp, float(dt), 1 if method == "euler" else 0,
-                   x_next.ctypes.data, info.ctypes.data, self._pw, self._piw)
+        x = self._kernel_x(state)
+        self._check("sim_step", self._step(x.ctypes.data, self._pp, float(dt), code,
+                                           x_next.ctypes.data, info.ctypes.data, self._pw, self._piw))
         self.info = info                          # the kernel's raw info of the last call
-        return ClosedLoopState(x_next, self.p), self._info(info)
+        return self._state(x_next), self._info(info)
 
     def evaluate(self, state: ClosedLoopState) -> dict:
         dx = np.empty(self.n_state)
         info = np.empty(self.n_info)
-        x = np.ascontiguousarray(state.x, dtype=float)
-        self._rhs(x.ctypes.data, self._pp, dx.ctypes.data, info.ctypes.data, self._pw, self._piw)
+        x = self._kernel_x(state)
+        self._check("rhs", self._rhs(x.ctypes.data, self._pp, dx.ctypes.data, info.ctypes.data,
+                                     self._pw, self._piw))
         self.info = info
         return self._info(info)
 
     def run(self, state: ClosedLoopState, dt: float, n_steps: int, method: str = "rk4"):
         """``n_steps`` steps in one C call; per step the state at its start (q, theta_hat, s)
         and its info, as arrays with one row a step (as ``base.run_by_steps``)."""
-        n, p, k = self.n, self.p, int(n_steps)
-        small = np.empty((k, 6 + p + 1))
+        code = self._method(method)
+        lay, k = self.layout, int(n_steps)
+        small = np.empty((k, lay.size("small")))
         info = np.empty((k, self.n_info))
         x_final = np.empty(self.n_state)
-        x = np.ascontiguousarray(state.x, dtype=float)
-        self._run(x.ctypes.data, self._pp, float(dt), 1 if method == "euler" else 0, k,
-                  x_final.ctypes.data, small.ctypes.data, info.ctypes.data, self._x_buf.ctypes.data,
-                  self._pw, self._piw)
-        logs = {"q": small[:, :6], "theta_hat": small[:, 6:6 + p], "s": small[:, -1],
-                "u": info[:, :6], "p": info[:, 6:6 + 2 * n], "z": info[:, 6 + 2 * n:6 + 3 * n],
-                "p_hat": info[:, 6 + 3 * n:6 + 5 * n], "z_hat": info[:, 6 + 5 * n:6 + 6 * n],
-                "scale": info[:, 6 + 6 * n], "proj_active": info[:, 7 + 6 * n].astype(np.int64)}
-        return ClosedLoopState(x_final, p), logs
+        x = self._kernel_x(state)
+        self._check("sim_run", self._run(x.ctypes.data, self._pp, float(dt), code, k,
+                                         x_final.ctypes.data, small.ctypes.data, info.ctypes.data,
+                                         self._x_buf.ctypes.data, self._pw, self._piw))
+        logs = {name: lay.view("small", small, name) for name in ("q", "theta_hat")}
+        logs["s"] = lay.view("small", small, "s")[:, 0]
+        for name in ("u", "p", "z", "p_hat", "z_hat"):
+            logs[name] = lay.view("info", info, name)
+        logs["scale"] = lay.view("info", info, "scale")[:, 0]
+        logs["proj_active"] = lay.view("info", info, "projections")[:, 0].astype(np.int64)
+        return self._state(x_final), logs

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsgen.runtime.backends.base import ClosedLoopState, run_by_steps
+from vsgen.runtime.backends.base import BackendError, ClosedLoopState, run_by_steps
+
+METHODS = ("rk4", "euler")
 
 
 def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):
@@ -95,6 +97,9 @@ class PythonClosedLoop:
         return self._rhs(state.x)[1]
 
     def step(self, state: ClosedLoopState, dt: float, method: str = "rk4"):
+        if method not in METHODS:
+            raise BackendError(f"integration method '{method}' is not known; allowed: "
+                               f"{', '.join(METHODS)}")
         x = state.x
         k1, info = self._rhs(x)
         if method == "euler":

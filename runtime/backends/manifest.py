@@ -1,11 +1,12 @@
 """Reading generated/manifest.json and checking it against the files beside it."""
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from vsgen.runtime.backends.base import BackendError
+from vsgen.errors import BackendError, ProvenanceError
 
 GENERATED = Path(__file__).resolve().parent.parent.parent / "generated"
 
@@ -44,6 +45,39 @@ class Manifest:
 
     def config(self, name: str) -> dict:
         return self.configurations[name]
+
+    @property
+    def sha256(self) -> str:
+        """The sha256 of manifest.json itself."""
+        return hashlib.sha256((self.root / "manifest.json").read_bytes()).hexdigest()
+
+    def modified_files(self, configuration: str) -> list[str]:
+        """The generated files of ``configuration`` (its folder and robot/) whose sha256 differs
+        from the one `vsgen derive` recorded, or that are missing (relative paths)."""
+        sums = self.data.get("files")
+        if not isinstance(sums, dict):
+            return ["manifest.json (no file sums: derived by an older vsgen; run `vsgen derive`)"]
+        bad = []
+        for rel, want in sorted(sums.items()):
+            if not rel.startswith((configuration + "/", "robot/")):
+                continue
+            path = self.root / rel
+            got = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+            if got != want:
+                bad.append(rel)
+        return bad
+
+    def check_provenance(self, configuration: str, allow_modified: bool = False) -> list[str]:
+        """Raise ProvenanceError naming the modified generated files unless ``allow_modified``;
+        returns them."""
+        bad = self.modified_files(configuration)
+        if bad and not allow_modified:
+            shown = ", ".join(bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
+            raise ProvenanceError(f"generated file(s) differ from what `vsgen derive` wrote "
+                                  f"(sha256 in {self.root / 'manifest.json'}): {shown}; run "
+                                  f"`vsgen derive` to restore them, or pass --allow-modified "
+                                  f"(allow_modified=True) to run them anyway")
+        return bad
 
     def layout(self, name: str) -> Layout:
         c = self.config(name)

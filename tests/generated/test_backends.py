@@ -16,6 +16,7 @@ import pytest
 import symengine as se
 
 from vsgen.derive.geometry import CONFIGURATIONS
+from vsgen.derive.layout import symbol_inputs, symbol_values
 from vsgen.derive.model import Model
 from vsgen.runtime.backends import BackendError, load_backend
 from vsgen.runtime.backends import compile as compile_mod
@@ -89,30 +90,9 @@ class Reference:
 
     def vector(self, d: dict) -> np.ndarray:
         """The symbol values of one input set, by the symbol names of derive/symbols.py."""
-        vals: dict[str, float] = {}
-        n = self.m.n_points
-        for j in range(3):
-            vals[f"xr{j + 1}"] = d["x_r"][j]
-            vals[f"pc{j + 1}"] = d["p_c"][j]
-            for k in range(3):
-                vals[f"Rr{j + 1}{k + 1}"] = d["R_r"][j, k]
-                vals[f"Rc{j + 1}{k + 1}"] = d["R_c"][j, k]
-        for a in range(2):
-            for j in range(3):
-                vals[f"a{a + 1}{j + 1}"] = d["A_bar"][a, j]
-        for i in range(n):
-            for k in range(3):
-                vals[f"x{k + 1}_{i + 1}"] = d["x_p"][k, i]
-            for a, c in enumerate("uv"):
-                vals[f"{c}_{i + 1}"] = d["p"][2 * i + a]
-                vals[f"{c}d_{i + 1}"] = d["p_d"][2 * i + a]
-                vals[f"{c}h_{i + 1}"] = d["p_hat"][2 * i + a]
-        nu = d["J_r"] @ d["u"]
-        for l in range(6):
-            vals[f"nu{l + 1}"] = nu[l]
-        for j, v in enumerate(d["Theta"]):
-            vals[f"thh{j}"] = v
-        return np.array([vals[name] for name in self.names], dtype=float)
+        arrays = {**d, "nu": d["J_r"] @ d["u"]}
+        return symbol_values(self.names, arrays, symbol_inputs(self.m.n_points, self.m.p))
+
 
     def __call__(self, key: str, vectors: np.ndarray) -> np.ndarray:
         out = np.asarray(self.fns[key](vectors), dtype=float)
@@ -490,8 +470,9 @@ def test_compiler_failure_reports_compiler_output(monkeypatch, tmp_path, tree_co
         CBackend(load_manifest(tree_copy), "fixed_camera")
     msg = str(ei.value)
     assert marker in msg and "error" in msg and "vsgen_fixed_camera_functions.c" in msg, msg
-    leftovers = list((tmp_path / "cache").glob("*")) if (tmp_path / "cache").exists() else []
-    assert leftovers == [], f"a failed build left {leftovers}"
+    cache = tmp_path / "cache"
+    leftovers = [f for f in cache.glob("*") if f.suffix != ".lock"] if cache.exists() else []
+    assert leftovers == [], f"a failed build left {leftovers}"   # the lock file holds no result
 
 
 def test_cache_is_reused_and_keyed_by_content(monkeypatch, session_cache, tree_copy):
