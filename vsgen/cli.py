@@ -13,6 +13,8 @@ COMMANDS = {
     "verify": ("vsgen.derive.cli", "verify_main", "prove and check every identity of the paper"),
     "simulate": ("vsgen.runtime.io.simulate_cli", "simulate_main", "run a scenario in closed loop"),
     "scenario": ("vsgen.runtime.io.simulate_cli", "scenario_main", "print a built-in scenario as TOML"),
+    "export-c": ("vsgen.runtime.io.export_c", "export_c_main",
+                 "write the generated C as a CMake project with an example loop"),
     "bench": ("vsgen.studies.bench", "bench_main", "measure every performance figure"),
     "sweep": ("vsgen.studies.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
     "report": ("vsgen.studies.report", "report_main", "reproduction report of the paper's claims"),
