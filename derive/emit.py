@@ -149,7 +149,8 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     blk = kernel_layout(sizes, blocks)
     private, public = _layout_text(prefix, blk)
     subs.update(WORK_SIZE=layout.total(blk["work"]), IWORK_SIZE=subs["CASADI_IW"] + 1,
-                KERNEL_LAYOUT=private, HEADER_LAYOUT=public, HEADER_CODES=layout.c_codes(prefix))
+                KERNEL_LAYOUT=private, HEADER_LAYOUT=public, HEADER_CODES=layout.c_codes(prefix),
+                LAYOUT_HASH=layout.layout_hash(blk))
     for ext in ("c", "h"):
         text = Template((TEMPLATES / f"kernel.{ext}.in").read_text()).substitute(subs)
         (folder / f"{prefix}_kernel.{ext}").write_text(text)
@@ -175,7 +176,8 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         "kernel": {"work_size": subs["WORK_SIZE"], "iwork_size": subs["IWORK_SIZE"],
                    "n_state": layout.total(blk["state"]), "n_params": layout.total(blk["params"]),
                    "n_info": layout.total(blk["info"]), "n_small": layout.total(blk["small"]),
-                   "layout": blk, "methods": dict(layout.METHODS),
+                   "layout": blk, "layout_hash": subs["LAYOUT_HASH"],
+                   "methods": dict(layout.METHODS),
                    "errors": {str(code): {"name": suffix.lower(), "what": what,
                                           "function": f"{prefix}_{what}" if code <= 4 else None}
                               for code, suffix, what in layout.ERRORS}},

@@ -137,3 +137,12 @@ def c_codes(prefix: str) -> str:
     lines.append(f"#define {prefix}_OK 0")
     lines += [f"#define {prefix}_ERR_{suffix} {code}  /* {what} */" for code, suffix, what in ERRORS]
     return "\n".join(lines)
+
+
+def layout_hash(blocks: Mapping[str, list[dict[str, int | str]]]) -> str:
+    """The fingerprint a kernel carries of its resolved layout: sha256 (16 hex digits) of the
+    canonical JSON. The C backend recomputes it from the manifest and compares."""
+    import hashlib
+    import json
+    text = json.dumps(blocks, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

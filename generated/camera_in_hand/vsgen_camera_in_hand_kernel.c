@@ -77,6 +77,7 @@ static const int ZD_rcol[52] = {8, 9, 10, 11, 30, 31, 32, 33, 34, 35, 36, 37, 38
 static const int ZD_rnz[52] = {0, 4, 8, 12, 16, 17, 18, 19, 20, 21, 22, 23, 24, 1, 5, 9, 13, 25, 26, 27, 28, 29, 30, 31, 32, 33, 2, 6, 10, 14, 34, 35, 36, 37, 38, 39, 40, 41, 42, 3, 7, 11, 15, 43, 44, 45, 46, 47, 48, 49, 50, 51};
 
 int vsgen_camera_in_hand_work_size(void) { return W_SIZE; }
+const char* vsgen_camera_in_hand_layout_hash(void) { return vsgen_camera_in_hand_LAYOUT_HASH; }
 
 /* the small state (q, theta_hat, s) from the full state and back, entry by name */
 static void gather_small(double* xs, const double* x) {

@@ -55,6 +55,10 @@ extern "C" {
 #define vsgen_fixed_camera_N_PARAMS vsgen_fixed_camera_PARAM_SIZE
 #define vsgen_fixed_camera_N_INFO vsgen_fixed_camera_INFO_SIZE
 #define vsgen_fixed_camera_N_SMALL vsgen_fixed_camera_SMALL_SIZE
+/* the fingerprint of these layouts (as manifest.json's kernel.layout_hash); callers that pack
+ * by another description of the layout compare it with the library's */
+#define vsgen_fixed_camera_LAYOUT_HASH "9114a461b6337355"
+const char* vsgen_fixed_camera_layout_hash(void);
 
 /* Integration methods of sim_step and sim_run, and the return codes of the entry points: 0 on
  * success, else the stage that failed (a CasADi function's error, or a refused argument). */

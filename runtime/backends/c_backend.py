@@ -3,6 +3,8 @@ with preallocated column-major buffers (CasADi's C API: arg, res, iw, w, mem).""
 from __future__ import annotations
 
 import ctypes as ct
+import hashlib
+import json
 
 import numpy as np
 
@@ -147,6 +149,24 @@ class KernelLayout:
         return None if np.array_equal(idx, np.arange(idx.size)) else idx
 
 
+def layout_hash(layout: dict) -> str:
+    """sha256 (16 hex digits) of the resolved layout's canonical JSON, as the kernel carries."""
+    text = json.dumps(layout, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _check_layout_hash(be: CBackend, kern: dict) -> None:
+    """A manifest layout that is not the one the kernel was built with (even a reordering that
+    keeps every size) stops here."""
+    fn = getattr(be.lib, f"{be.prefix}_layout_hash")
+    fn.restype = ct.c_char_p
+    built, described = fn().decode(), layout_hash(kern["layout"])
+    if built != described:
+        raise BackendError(f"{be.library_path}: the kernel was built for layout {built}, the "
+                           f"manifest describes layout {described}: generated/ is inconsistent; "
+                           f"run `vsgen derive`")
+
+
 class CClosedLoop:
     """The whole RK4/Euler step in the generated kernel: one C call per step."""
 
@@ -164,6 +184,7 @@ class CClosedLoop:
             raise BackendError(f"{be.library_path}: kernel work size {size} differs from the manifest's "
                                f"{kern['work_size']}: the library or the manifest is stale; run "
                                f"`vsgen derive` and delete {be.library_path}")
+        _check_layout_hash(be, kern)
         self.work = np.zeros(size)
         self.iwork = np.zeros(getattr(lib, f"{pre}_iwork_size")(), dtype=np.int64)
         self.layout = lay = KernelLayout(kern)

@@ -68,6 +68,9 @@ def _parser() -> _Parser:
                    help="override a scenario field by its dotted name, e.g. controller.k=4e-4 "
                         "or start.q0.5=0.8 (VALUE is JSON, else a string); repeatable")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--allow-modified", action="store_true",
+                   help="run even if generated files differ from the sha256 sums of their "
+                        "manifest (summary.json's provenance lists them)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar, and only a one-line summary")
     return p
@@ -210,7 +213,9 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
             scen = sc.with_overrides(scen, overrides)
         folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
         rf = RunFolder(folder, force=args.force)
-        sim = Simulation(scen, args.backend)
+        from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (compiled on demand)
+        sim = Simulation(scen, load_backend(scen.configuration, args.backend,
+                                            allow_modified=args.allow_modified))
     except _UsageError as e:
         err.write(f"{parser.format_usage()}vsgen simulate: {e}\n")
         return 2
