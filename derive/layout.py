@@ -37,11 +37,18 @@ WORK: tuple[Entry, ...] = (
     ("scales", "N"),                     # projection scales
     ("Ys", "4 * NR * PP"),               # the RK4 stages' Y
     ("A", "4 * NR * PP"),                # diag(c) Y of the final Gamma update
-    ("lowrank", "2 * NR + NR * NR"),     # Yp g, Yp a (NR each), Wbar Yp' (NR x NR)
-    ("nz", "W3_NNZ + WB_NNZ + ZD_NNZ"),  # W3, Wbar, Zd nonzeros
-    ("vec", "9 + 3 + 36 + NR + N + 6 + NR + NR"),  # R_r, x_r, J_r, p, z, u, e, p_tilde
+    ("Yp_g", "NR"),                      # low-rank scratch: Yp g,
+    ("Yp_a", "NR"),                      # Yp a,
+    ("Wbar_Yp", "NR * NR"),              # and Wbar Yp'
+    ("W3_nz", "W3_NNZ"),                 # the nonzeros of W3, Wbar and Zd
+    ("Wbar_nz", "WB_NNZ"),
+    ("Zd_nz", "ZD_NNZ"),
+    ("R_r", "9"), ("x_r", "3"), ("J_r", "36"),   # the robot's pose and Jacobian at a stage
+    ("p", "NR"), ("z", "N"), ("u", "6"),         # pixels, depths, control at a stage
+    ("e", "NR"), ("p_tilde", "NR"),              # p - p_d and p - p_hat
     ("casadi", "CASADI_W"),              # CasADi's own work
-    ("stages", "6 * NS"),                # k1..k4, the stage point and the start point
+    ("k1", "NS"), ("k2", "NS"), ("k3", "NS"), ("k4", "NS"),  # the RK4 stages
+    ("xs", "NS"), ("x0", "NS"),          # a stage's point and the step's start
 )
 BLOCKS: dict[str, tuple[Entry, ...]] = {"params": PARAMS, "state": STATE, "small": SMALL,
                                         "info": INFO, "work": WORK}

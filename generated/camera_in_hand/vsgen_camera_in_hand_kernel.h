@@ -57,7 +57,7 @@ extern "C" {
 #define vsgen_camera_in_hand_N_SMALL vsgen_camera_in_hand_SMALL_SIZE
 /* the fingerprint of these layouts (as manifest.json's kernel.layout_hash); callers that pack
  * by another description of the layout compare it with the library's */
-#define vsgen_camera_in_hand_LAYOUT_HASH "1b243c8aa7671113"
+#define vsgen_camera_in_hand_LAYOUT_HASH "1c259c8cabd8a159"
 const char* vsgen_camera_in_hand_layout_hash(void);
 
 /* Integration methods of sim_step and sim_run, and the return codes of the entry points: 0 on

@@ -54,11 +54,27 @@
 #define W_SCALES 1200  /* 4 */
 #define W_YS 1204  /* 3840 */
 #define W_A 5044  /* 3840 */
-#define W_LOWRANK 8884  /* 80 */
-#define W_NZ 8964  /* 452 */
-#define W_VEC 9416  /* 82 */
+#define W_YP_G 8884  /* 8 */
+#define W_YP_A 8892  /* 8 */
+#define W_WBAR_YP 8900  /* 64 */
+#define W_W3_NZ 8964  /* 192 */
+#define W_WBAR_NZ 9156  /* 208 */
+#define W_ZD_NZ 9364  /* 52 */
+#define W_R_R 9416  /* 9 */
+#define W_X_R 9425  /* 3 */
+#define W_J_R 9428  /* 36 */
+#define W_P 9464  /* 8 */
+#define W_Z 9472  /* 4 */
+#define W_U 9476  /* 6 */
+#define W_E 9482  /* 8 */
+#define W_P_TILDE 9490  /* 8 */
 #define W_CASADI 9498  /* 238 */
-#define W_STAGES 9736  /* 762 */
+#define W_K1 9736  /* 127 */
+#define W_K2 9863  /* 127 */
+#define W_K3 9990  /* 127 */
+#define W_K4 10117  /* 127 */
+#define W_XS 10244  /* 127 */
+#define W_X0 10371  /* 127 */
 #define W_SIZE 10498
 #define NX ST_SIZE
 #define NS SM_SIZE
@@ -164,8 +180,8 @@ static void stage_update(const double* Gamma, const double* Yp, double cp, const
                          double alpha, double* theta_dot, double* Y, double* work) {
   double* g = work + W_G;
   double* td = theta_dot;
-  double* Ypg = work + W_LOWRANK;
-  double* M = Ypg + 2 * NR;
+  double* Ypg = work + W_YP_G;
+  double* M = work + W_WBAR_YP;
   int i, j, r, kk;
   for (j = 0; j < P; ++j) {
     double acc = 0.0;
@@ -250,7 +266,7 @@ static int project_stage(const double* Gamma, const double* Yp, double cp, const
                          const double* z_hat, double eps, double* theta_dot, double* work) {
   double* Ga = work + W_GA;
   double* scales = work + W_SCALES;              /* theta_dot -= scales[i] Gamma_s a_i */
-  double* Ypa = work + W_LOWRANK + NR;
+  double* Ypa = work + W_YP_A;
   int i, j, r, kk, count = 0;
   for (i = 0; i < NPTS; ++i) {
     double slope = 0.0, denom = 0.0, scale;
@@ -291,7 +307,7 @@ int vsgen_fixed_camera_project(const double* Gamma, const double* Zd_nz, const d
  * *scale. Returns 0, or vsgen_fixed_camera_ERR_CORE when the CasADi function reports a failure. */
 static int run_core(const double* R_r, const double* x_r, const double* J_r, const double* p,
                     const double* p_d, const double* theta_hat, double k, double u_max,
-                    double* u, double* p_hat, double* z_hat, double* nz, double* scale,
+                    double* u, double* p_hat, double* z_hat, double* scale,
                     double* work, long long* iwork) {
   const double* arg[7];
   double* res[6];
@@ -299,14 +315,14 @@ static int run_core(const double* R_r, const double* x_r, const double* J_r, con
   int i;
   arg[0] = R_r; arg[1] = x_r; arg[2] = J_r; arg[3] = p; arg[4] = p_d; arg[5] = theta_hat; arg[6] = &kk;
   res[0] = u; res[1] = p_hat; res[2] = z_hat;
-  res[3] = nz; res[4] = nz + 192; res[5] = nz + 192 + 208;
+  res[3] = work + W_W3_NZ; res[4] = work + W_WBAR_NZ; res[5] = work + W_ZD_NZ;
   *scale = 1.0;
   if (vsgen_fixed_camera_core(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_CORE;
   for (i = 0; i < 6; ++i) umax = fabs(u[i]) > umax ? fabs(u[i]) : umax;
   if (u_max > 0.0 && umax > u_max) {
     *scale = u_max / umax;                        /* W3 is linear in u: rescale it too */
     for (i = 0; i < 6; ++i) u[i] *= *scale;
-    for (i = 0; i < 192; ++i) nz[i] *= *scale;
+    for (i = 0; i < 192; ++i) work[W_W3_NZ + i] *= *scale;
   }
   return 0;
 }
@@ -316,16 +332,16 @@ int vsgen_fixed_camera_controller_step(const double* R_r, const double* x_r, con
                               const double* Gamma, double k, double alpha, double u_max,
                               double* u, double* p_hat, double* z_hat, double* theta_dot,
                               double* Gamma_dot, double* work, long long* iwork) {
-  double* nz = work + W_NZ;
-  double* e = work + W_VEC;
-  double* pt = e + NR;
+  double* e = work + W_E;
+  double* pt = work + W_P_TILDE;
   double scale;
   int r, status;
-  status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, &scale,
+  status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, &scale,
                     work, iwork);
   if (status != 0) return status;
   for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; }
-  vsgen_fixed_camera_update_terms(Gamma, nz, nz + 192, e, pt, alpha, theta_dot, Gamma_dot, work);
+  vsgen_fixed_camera_update_terms(Gamma, work + W_W3_NZ, work + W_WBAR_NZ, e, pt, alpha, theta_dot,
+                         Gamma_dot, work);
   return 0;
 }
 
@@ -333,7 +349,7 @@ int vsgen_fixed_camera_estimator_update(double* theta_hat, double* Gamma, const 
                                const double* Gamma_dot, const double* z_hat, double eps,
                                double dt, int* n_projected, double* work) {
   double* td = work + W_G;                        /* free again after controller_step */
-  const double* Zd_nz = work + W_NZ + 192 + 208;
+  const double* Zd_nz = work + W_ZD_NZ;
   int i, j, n_proj;
   if (!(dt >= 0.0)) return vsgen_fixed_camera_ERR_ARGUMENT;
   memcpy(td, theta_dot, sizeof(double) * P);
@@ -365,15 +381,14 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   const double u_max = params[PAR_U_MAX];
   const int adapt = params[PAR_ADAPT] != 0.0;
   const double* theta = params + PAR_THETA;
-  double* nz = work + W_NZ;
-  double* R_r = work + W_VEC;
-  double* x_r = R_r + 9;
-  double* J_r = x_r + 3;
-  double* p = J_r + 36;
-  double* z = p + NR;
-  double* u = z + NPTS;
-  double* e = u + 6;
-  double* pt = e + NR;
+  double* R_r = work + W_R_R;
+  double* x_r = work + W_X_R;
+  double* J_r = work + W_J_R;
+  double* p = work + W_P;
+  double* z = work + W_Z;
+  double* u = work + W_U;
+  double* e = work + W_E;
+  double* pt = work + W_P_TILDE;
   double* p_hat = info + INFO_P_HAT;
   double* z_hat = info + INFO_Z_HAT;
   const double* arg[7];
@@ -390,19 +405,20 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   arg[3] = params + PAR_X_P; arg[4] = R_r; arg[5] = x_r;
   res[0] = p; res[1] = z;
   if (vsgen_fixed_camera_pixels(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_PIXELS;
-  status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, nz, &scale,
+  status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, &scale,
                     work, iwork);
   if (status != 0) return status;
   for (r = 0; r < 6; ++r) ds[SM_Q + r] = u[r];
   if (adapt) {
-    const double* Wbar_nz = nz + 192;
-    const double* Zd_nz = nz + 192 + 208;
+    const double* W3_nz = work + W_W3_NZ;
+    const double* Wbar_nz = work + W_WBAR_NZ;
+    const double* Zd_nz = work + W_ZD_NZ;
     const double* g = work + W_G;
     const double* scales = work + W_SCALES;
     double wt[NR], sdot = 0.0;
     int i, j, kk;
     for (r = 0; r < NR; ++r) { e[r] = p[r] - p_d[r]; pt[r] = p[r] - p_hat[r]; wt[r] = 0.0; }
-    stage_update(Gamma, Yp, cp, nz, Wbar_nz, e, pt, alpha, ds + SM_THETA_HAT, Y, work);
+    stage_update(Gamma, Yp, cp, W3_nz, Wbar_nz, e, pt, alpha, ds + SM_THETA_HAT, Y, work);
     n_proj = project_stage(Gamma, Yp, cp, Zd_nz, z_hat, eps, ds + SM_THETA_HAT, work);
     for (j = 0; j < P; ++j) {
       const double tj = theta[j] - theta_hat[j];
@@ -454,8 +470,8 @@ static void sym_update(double* out, const double* Gamma, const double* Y, const 
 int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
                   double* work, long long* iwork) {
   double* Y = work + W_YS;
-  double* ds = work + W_STAGES;
-  double* xs = ds + NS;
+  double* ds = work + W_K1;
+  double* xs = work + W_XS;
   int status;
   gather_small(xs, x);
   status = stage_eval(xs, x + ST_GAMMA, 0, 0.0, params, ds, Y, info, work, iwork);
@@ -478,12 +494,12 @@ int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt
                        double* x_next, double* info, double* work, long long* iwork) {
   const double* Gamma = x + ST_GAMMA;
   double* Ys = work + W_YS;
-  double* k1 = work + W_STAGES;
-  double* k2 = k1 + NS;
-  double* k3 = k2 + NS;
-  double* k4 = k3 + NS;
-  double* xs = k4 + NS;
-  double* x0 = xs + NS;
+  double* k1 = work + W_K1;
+  double* k2 = work + W_K2;
+  double* k3 = work + W_K3;
+  double* k4 = work + W_K4;
+  double* xs = work + W_XS;
+  double* x0 = work + W_X0;
   double scratch[INFO_SIZE];
   double c[4 * NR];
   const long YB = (long)NR * PP;

@@ -57,7 +57,7 @@ extern "C" {
 #define vsgen_fixed_camera_N_SMALL vsgen_fixed_camera_SMALL_SIZE
 /* the fingerprint of these layouts (as manifest.json's kernel.layout_hash); callers that pack
  * by another description of the layout compare it with the library's */
-#define vsgen_fixed_camera_LAYOUT_HASH "9114a461b6337355"
+#define vsgen_fixed_camera_LAYOUT_HASH "0a6240758f3f300c"
 const char* vsgen_fixed_camera_layout_hash(void);
 
 /* Integration methods of sim_step and sim_run, and the return codes of the entry points: 0 on
