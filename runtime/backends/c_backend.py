@@ -108,9 +108,8 @@ class CBackend(Backend):
                            theta)
 
 
-# the canonical state order of ClosedLoopState and of the small log rows
+# the canonical state order of ClosedLoopState
 STATE_ORDER = ("q", "theta_hat", "Gamma", "s")
-SMALL_ORDER = ("q", "theta_hat", "s")
 
 
 class KernelLayout:
