@@ -14,6 +14,8 @@ COMMANDS = {
     "simulate": ("vsgen.runtime.io.simulate_cli", "simulate_main", "run a scenario in closed loop"),
     "scenario": ("vsgen.runtime.io.simulate_cli", "scenario_main", "print a built-in scenario as TOML"),
     "plot": ("vsgen.runtime.io.plot_cli", "plot_main", "redraw every figure of a run folder"),
+    "export-c": ("vsgen.runtime.io.export_c", "export_c_main",
+                 "write the generated C as a CMake project with an example loop"),
     "bench": ("vsgen.studies.bench", "bench_main", "measure every performance figure"),
     "sweep": ("vsgen.studies.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
     "report": ("vsgen.studies.report", "report_main", "reproduction report of the paper's claims"),

@@ -78,6 +78,9 @@ def _parser() -> _Parser:
                    help="log every K-th sample (and the last); the monitors and the summary "
                         "still see every sample (default: 1)")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--allow-modified", action="store_true",
+                   help="run even if generated files differ from the sha256 sums of their "
+                        "manifest (summary.json's provenance lists them)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar, and only a one-line summary")
     return p
@@ -262,7 +265,9 @@ def _prepare(args: argparse.Namespace) -> tuple[RunFolder, Simulation]:
         raise _UsageError(f"--log-every must be a positive integer, got {args.log_every}")
     folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
     rf = RunFolder(folder, force=args.force, unique=not args.out)
-    sim = Simulation(scen, args.backend, log_every=args.log_every)
+    from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (compiled on demand)
+    backend = load_backend(scen.configuration, args.backend, allow_modified=args.allow_modified)
+    sim = Simulation(scen, backend, log_every=args.log_every)
     check_fits(sim.log_size(), sim.n_steps, sim.log_every, scen.n_points, sim.theta.size,
                folder.parent)
     return rf, sim
