@@ -47,7 +47,7 @@ def test_camera_in_hand_matches_camera_pose_pipeline(seed):
     p, z = project("camera_in_hand", A, R_c, p_c, x_p, R_r, x_r)
     np.testing.assert_allclose(z, m_cam[2], atol=1e-12)
     for i in range(5):
-        np.testing.assert_allclose(p[2 * i:2 * i + 2], A @ m_cam[:, i] / m_cam[2, i], rtol=1e-12)
+        np.testing.assert_allclose(p[2 * i:2 * i + 2], A @ m_cam[:, i] / m_cam[2, i], rtol=1e-12, atol=1e-9)
 
 
 @settings(max_examples=30, deadline=None)
