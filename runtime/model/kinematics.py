@@ -30,10 +30,10 @@ def _vec(x: ArrayLike, name: str) -> NDArray[np.float64]:
 def _transform(x: ArrayLike | None, name: str) -> NDArray[np.float64]:
     T = np.eye(4) if x is None else np.array(x, dtype=float)
     if T.shape != (4, 4) or not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
-        raise ValueError(f"DH.{name} must be a 4×4 homogeneous transform, got {T.tolist()}")
+        raise ValueError(f"{name} must be a 4×4 homogeneous transform, got {T.tolist()}")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
-        raise ValueError(f"DH.{name}: the upper-left 3×3 block must be a rotation matrix")
+        raise ValueError(f"{name}: the upper-left 3×3 block must be a rotation matrix")
     T.setflags(write=False)
     return T
 
@@ -63,8 +63,8 @@ class DH:
                 raise ValueError(f"DH.{name} has {v.size} entries, expected {n} (one per joint)")
             object.__setattr__(self, name, v)
         object.__setattr__(self, "modified", bool(self.modified))
-        object.__setattr__(self, "base", _transform(self.base, "base"))
-        object.__setattr__(self, "tool", _transform(self.tool, "tool"))
+        object.__setattr__(self, "base", _transform(self.base, "DH.base"))
+        object.__setattr__(self, "tool", _transform(self.tool, "DH.tool"))
         if self.qlim is not None:
             lim = np.array(self.qlim, dtype=float)
             if lim.shape != (2, n) or np.any(lim[0] >= lim[1]):
@@ -139,7 +139,7 @@ def _rz(theta: float) -> NDArray[np.float64]:
     return np.array([[c, -s_, 0.0, 0.0], [s_, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Chain:
     """Any serial revolute chain in one form: T(q) = Π_j pre_j · Rz(q_j + offset_j) · post_j,
     joint j turning about z of the frame reached after pre_j. Standard and modified DH tables,
@@ -150,10 +150,50 @@ class Chain:
     offset: NDArray[np.float64]   # (n,)
     qlim: NDArray[np.float64] | None = None
 
+    def __post_init__(self) -> None:
+        off = _vec(self.offset, "offset")
+        n = off.size
+        for name in ("pre", "post"):
+            M = np.array(getattr(self, name), dtype=float)
+            if M.shape != (n, 4, 4):
+                raise ValueError(f"Chain.{name} must be {n}×4×4 (one 4×4 a joint), got shape "
+                                 f"{M.shape}")
+            for j in range(n):
+                _transform(M[j], f"Chain.{name}[{j}]")
+            M.setflags(write=False)
+            object.__setattr__(self, name, M)
+        object.__setattr__(self, "offset", off)
+        if self.qlim is not None:
+            lim = np.array(self.qlim, dtype=float)
+            if lim.shape != (2, n) or np.any(lim[0] >= lim[1]):
+                raise ValueError(f"Chain.qlim must be 2×{n} with lower < upper, got "
+                                 f"{lim.tolist()}")
+            lim.setflags(write=False)
+            object.__setattr__(self, "qlim", lim)
+
     @property
     def n(self) -> int:
         """Number of joints."""
         return int(self.offset.size)
+
+    @property
+    def plain(self) -> bool:
+        """Never: a chain is not a standard DH table (the generated kinematics need the
+        chain form, see :func:`chain_of`)."""
+        return False
+
+    def _key(self) -> tuple[object, ...]:
+        lim = None if self.qlim is None else tuple(self.qlim.ravel().tolist())
+        return (tuple(self.pre.ravel().tolist()), tuple(self.post.ravel().tolist()),
+                tuple(self.offset.tolist()), lim)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Chain):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
 
 def _tz(d: float) -> NDArray[np.float64]:
@@ -204,8 +244,16 @@ def _axes_and_tool(q: ArrayLike, arm: DH | Chain) -> tuple[list[NDArray[np.float
     return axes, T
 
 
-def fkine_all(q: ArrayLike, dh: DH = PUMA560) -> list[NDArray[np.float64]]:
-    """DH frames 0..n in the base frame (``[base, base·T1, ...]``; the tool is not applied)."""
+def fkine_all(q: ArrayLike, dh: DH | Chain = PUMA560) -> list[NDArray[np.float64]]:
+    """DH frames 0..n in the base frame (``[base, base·T1, ...]``; the tool is not applied); for
+    a :class:`Chain`, ``[I, frame after joint 1, ...]``, the last the tool pose."""
+    if isinstance(dh, Chain):
+        qa = _check_q(q, dh.n)
+        T, frames = np.eye(4), [np.eye(4)]
+        for j in range(dh.n):
+            T = T @ dh.pre[j] @ _rz(qa[j] + dh.offset[j]) @ dh.post[j]
+            frames.append(T)
+        return frames
     qa = _check_q(q, dh.n)
     T = np.array(dh.base)
     out = [T]

@@ -18,8 +18,13 @@ ROT_TOL = 1e-6
 _KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "configuration", "robot", "camera", "points", "estimate",
          "start", "goal", "controller", "integrator"),
-    "robot": ("name", "dh"),
+    "robot": ("name", "dh", "mdh", "chain", "urdf", "base_link", "tip_link", "base", "tool",
+              "qlim", "q_min", "q_max"),
     "robot.dh": ("a", "d", "alpha", "offset"),
+    "robot.mdh": ("a", "d", "alpha", "offset"),
+    "robot.chain": ("pre", "post", "offset"),
+    "robot.base": ("xyz", "rpy"),
+    "robot.tool": ("xyz", "rpy"),
     "camera": ("fku", "fkv", "u0", "v0", "phi_deg", "A_bar", "width", "height", "R_c",
                "R_c_axis", "R_c_angle_deg", "p_c"),
     "points": ("x_p",),
@@ -34,7 +39,8 @@ _KEYS: dict[str, tuple[str, ...]] = {
 }
 # mutually exclusive groups of keys inside a table
 _ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {
-    "robot": [(("name",), ("dh",))],
+    "robot": [(("name",), ("dh",), ("mdh",), ("chain",), ("urdf", "base_link", "tip_link")),
+              (("qlim",), ("q_min", "q_max"))],
     "camera": [(("fku", "fkv", "u0", "v0", "phi_deg"), ("A_bar",)),
                (("R_c",), ("R_c_axis", "R_c_angle_deg"))],
     "estimate": [(("fku_scale", "fkv_scale", "u0_offset", "v0_offset"), ("A_bar",)),

@@ -9,9 +9,12 @@ Tables and keys (``*`` = required; alternatives are separated by ``|``):
 
 * top level: ``name*``, ``description`` (default ``""``), ``configuration*``
   (``"camera_in_hand"`` | ``"fixed_camera"``, see :mod:`vsgen.runtime.model.camera`).
-* ``[robot]`` (default ``name = "puma560"``): ``name`` of a built-in robot | a ``[robot.dh]``
-  table with 6-entry lists ``a, d, alpha`` and optional ``offset`` (default zeros); with a dh
-  table ``name`` is only a label (default ``"custom"``).
+* ``[robot]`` (default ``name = "puma560"``): ``name`` of a built-in robot ("puma560" | "ur5" |
+  "panda") or ``"rtb:<Model>"`` | a ``[robot.dh]`` or ``[robot.mdh]`` table of n-entry lists
+  ``a, d, alpha`` and optional ``offset`` (default zeros) | ``[robot.chain]`` | ``urdf`` +
+  ``base_link`` + ``tip_link``; optional ``base``, ``tool`` and limits ``qlim`` | ``q_min`` +
+  ``q_max`` (see :mod:`vsgen.runtime.scenario.arm`). With a table ``name`` is only a label
+  (default ``"custom"``). Every joint list (``q0``, ``q_d``) has one entry per joint.
 * ``[camera]*`` (true camera): ``fku, fkv, u0, v0`` and ``phi_deg`` (default 90) | ``A_bar``
   (2×3); ``width, height`` (positive ints); ``R_c`` (3×3) | ``R_c_axis`` + ``R_c_angle_deg``;
   ``p_c`` (3).
@@ -23,7 +26,7 @@ Tables and keys (``*`` = required; alternatives are separated by ``|``):
   ``seed`` (default 0) | ``x_p``. With scales Â = diag(fku_scale, fkv_scale)·Ā[:, :2] next to
   Ā[:, 2] + [u0_offset, v0_offset]; x̂_p = x_p + x_p_offset + noise, the noise drawn as
   ``default_rng(seed).uniform(-x_p_noise, x_p_noise, size=(N, 3))`` (rows are points).
-* ``[start]*``: ``q0`` (6). ``[goal]*``: ``q_d`` (6) | ``p_d`` (2N) | both (they must agree to
+* ``[start]*``: ``q0`` (n). ``[goal]*``: ``q_d`` (n) | ``p_d`` (2N) | both (they must agree to
   1e-6 px); with ``q_d``, ``p_d`` is the true projection at ``q_d``.
 * ``[controller]``: ``law`` (a registered law, :func:`vsgen.runtime.laws.names`: "adaptive" |
   "ibvs_true" | "ibvs_wrong" | "transpose_frozen", default "adaptive"), ``k`` (1e-4), ``alpha`` (> 0 or "auto", default "auto"), ``epsilon``
@@ -54,7 +57,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsgen.runtime.model.camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
-from vsgen.runtime.model.kinematics import DH, ROBOTS, fkine
+from vsgen.runtime.model.kinematics import DH, Chain, fkine
+from vsgen.runtime.model.robots import ARMS
+from vsgen.runtime.scenario.arm import SOURCES, arm_record, read_arm
 from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
     _ALTERNATIVES, _CONTROLLER_DEFAULTS, _INTEGRATOR_DEFAULTS, _KEYS, ROT_TOL, ScenarioError,
     _array, _check_keys, _choice, _is_num, _num, _plain, _points, _pos_int, _ro, _rot, _table,
@@ -66,7 +71,6 @@ __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenari
 
 BUILTIN = ("S1", "S2")
 METHODS = ("rk4", "euler")
-N_JOINTS = 6
 UNLIMITED = "none"   # controller.u_max: no limit on |u|
 
 
@@ -120,7 +124,7 @@ class Scenario:
     name: str
     description: str
     configuration: str
-    dh: DH
+    arm: DH | Chain
     robot_name: str
     A_bar: NDArray[np.float64]
     R_c: NDArray[np.float64]
@@ -138,6 +142,16 @@ class Scenario:
     controller: ControllerSettings
     integrator: IntegratorSettings
     inputs: dict[str, Any]  # the INPUT form it was built from (not compared)
+
+    @property
+    def dh(self) -> DH | Chain:
+        """The arm (the older name of :attr:`arm`)."""
+        return self.arm
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints n."""
+        return self.arm.n
 
     @property
     def n_points(self) -> int:
@@ -163,11 +177,10 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         """The RESOLVED form: JSON-serialisable, explicit matrices, x_p as N rows."""
-        dh = {k: getattr(self.dh, k).tolist() for k in ("a", "d", "alpha", "offset")}
         return {
             "name": self.name, "description": self.description,
             "configuration": self.configuration,
-            "robot": {"name": self.robot_name, "dh": dh},
+            "robot": arm_record(self.arm, self.robot_name),
             "camera": {"width": self.width, "height": self.height},
             "truth": {"A_bar": self.A_bar.tolist(), "R_c": self.R_c.tolist(),
                       "p_c": self.p_c.tolist(), "x_p": self.x_p.T.tolist()},
@@ -188,28 +201,6 @@ def _resolved(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------- input form -> Scenario
-def _robot(d: Mapping[str, Any]) -> tuple[DH, str]:
-    rob = _table(d, "robot", required=False) or {"name": "puma560"}
-    if "dh" in rob:
-        t = _table(rob, "robot.dh")
-        vals = {}
-        for k in ("a", "d", "alpha", "offset"):
-            if k not in t:
-                if k == "offset":
-                    continue
-                raise ScenarioError(f"robot.dh.{k}", "missing (a, d, alpha are required)")
-            vals[k] = _joints(t[k], f"robot.dh.{k}")
-        name = rob.get("name", "custom")
-        if not isinstance(name, str):
-            raise ScenarioError("robot.name", f"must be a string, got {name!r}")
-        return DH(**vals), name
-    name = rob.get("name")
-    if not isinstance(name, str) or name.lower() not in ROBOTS:
-        raise ScenarioError("robot.name", f"unknown robot {name!r}; built-in robots: "
-                            f"{', '.join(ROBOTS)} (or give a [robot.dh] table)")
-    return ROBOTS[name.lower()], name.lower()
-
-
 def _camera(d: Mapping[str, Any]) -> tuple[NDArray, NDArray, NDArray, int, int]:
     c = _table(d, "camera")
     if "A_bar" in c:
@@ -303,12 +294,18 @@ def _settings(d: Mapping[str, Any]) -> tuple[ControllerSettings, IntegratorSetti
     return ctl, integ
 
 
-def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
-    """Validate an INPUT-form dict (parsed TOML) and resolve it; ``check`` runs check_start."""
+def from_input(d: Mapping[str, Any], check: bool = True,
+               base_dir: Path | None = None) -> Scenario:
+    """Validate an INPUT-form dict (parsed TOML) and resolve it; ``check`` runs check_start;
+    ``base_dir`` is the folder relative file names (``robot.urdf``) are taken from."""
     d = _plain(d)
     if not isinstance(d, dict):
         raise ScenarioError("file", f"a scenario must be a table, got {type(d).__name__}")
     _check_keys(d, "")
+    rob = d.get("robot")
+    if base_dir is not None and isinstance(rob, dict) and isinstance(rob.get("urdf"), str) \
+            and rob["urdf"] and not Path(rob["urdf"]).is_absolute():
+        rob["urdf"] = str(Path(base_dir) / rob["urdf"])   # inputs stay valid anywhere
     for k in ("name", "configuration"):
         if k not in d:
             raise ScenarioError(k, "missing")
@@ -316,14 +313,14 @@ def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
         if not isinstance(d.get(k, ""), str):
             raise ScenarioError(k, f"must be a string, got {d[k]!r}")
     conf = _choice(d["configuration"], "configuration", CONFIGURATIONS)
-    dh, robot_name = _robot(d)
+    dh, robot_name = read_arm(d, base_dir)
     A, R, p, w, h = _camera(d)
     X = _points(_table(d, "points").get("x_p"), "points.x_p")
     _distinct(X, "points.x_p")
     Ah, Rh, ph, Xh = _estimate(d, A, R, p, X)
-    q0 = _joints(_table(d, "start").get("q0"), "start.q0")
+    q0 = _joints(_table(d, "start").get("q0"), "start.q0", dh.n)
     g = _table(d, "goal")
-    q_d = _joints(g["q_d"], "goal.q_d") if "q_d" in g else None
+    q_d = _joints(g["q_d"], "goal.q_d", dh.n) if "q_d" in g else None
     if q_d is None and "p_d" not in g:
         raise ScenarioError("goal", "missing goal: give q_d or p_d")
     if q_d is not None:
@@ -343,7 +340,7 @@ def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
         p_d = _vec(g["p_d"], "goal.p_d", 2 * X.shape[1])
     ctl, integ = _settings(d)
     s = Scenario(name=d["name"], description=d.get("description", ""), configuration=conf,
-                 dh=dh, robot_name=robot_name, A_bar=A, R_c=R, p_c=p, x_p=X, width=w,
+                 arm=dh, robot_name=robot_name, A_bar=A, R_c=R, p_c=p, x_p=X, width=w,
                  height=h, A_bar_hat=Ah, R_c_hat=Rh, p_c_hat=ph, x_p_hat=Xh, q0=q0, q_d=q_d,
                  p_d=p_d, controller=ctl, integrator=integ, inputs=copy.deepcopy(d))
     if check:
@@ -362,13 +359,13 @@ def _distinct(X: NDArray[np.float64], field: str) -> None:
                                     f"{X[:, i].tolist()}: feature points must be distinct")
 
 
-def _joints(x: Any, field: str) -> NDArray[np.float64]:
+def _joints(x: Any, field: str, n: int) -> NDArray[np.float64]:
     if x is None:
         raise ScenarioError(field, "missing")
-    if not (isinstance(x, list) and len(x) == N_JOINTS):
-        raise ScenarioError(field, f"must be a list of {N_JOINTS} numbers (this project uses "
-                                   f"6-joint robots), got {x!r}")
-    return _vec(x, field, N_JOINTS)
+    if not (isinstance(x, list) and len(x) == n):
+        raise ScenarioError(field, f"must be a list of {n} numbers (one per joint of the "
+                                   f"robot), got {x!r}")
+    return _vec(x, field, n)
 
 
 def check_start(s: Scenario) -> None:
@@ -466,14 +463,14 @@ def load(source: str | os.PathLike[str] | Mapping[str, Any], check: bool = True)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ScenarioError("file", f"{str(path)!r} is not valid {suffix[1:].upper()}: {e}") from None
     try:
-        return from_dict(data, check) if suffix == ".json" else from_input(data, check)
+        return from_dict(data, check) if suffix == ".json" else \
+            from_input(data, check, base_dir=path.resolve().parent)
     except ScenarioError as e:
         raise ScenarioError(e.field, f"{e.detail} (in {str(path)!r})") from None
 
 
 # ---------------------------------------------------------------- overrides
-_VECTOR_DEFAULTS = {"estimate.p_c_offset": [0.0] * 3, "estimate.x_p_offset": [0.0] * 3,
-                    "robot.dh.offset": [0.0] * N_JOINTS}
+_VECTOR_DEFAULTS = {"estimate.p_c_offset": [0.0] * 3, "estimate.x_p_offset": [0.0] * 3}
 
 
 def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
@@ -485,11 +482,8 @@ def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
         path = (table + "." + key).strip(".")
         if i == len(parts) - 1:
             break
-        if path == "robot.dh" and "dh" not in node:
-            name = str(node.get("name", "puma560")).lower()
-            if name not in ROBOTS:
-                raise ScenarioError(dotted, f"no dh table to modify and {name!r} is not built-in")
-            node["dh"] = {k: getattr(ROBOTS[name], k).tolist() for k in _KEYS["robot.dh"]}
+        if path in ("robot.dh", "robot.mdh") and key not in node:
+            _builtin_as_table(node, key, dotted)
         if not isinstance(node.get(key), dict):
             node[key] = {}
         node, table, i = node[key], path, i + 1
@@ -507,15 +501,17 @@ def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
             return
         for alts in _ALTERNATIVES.get(table, []):  # setting one alternative drops the others
             for group in alts:
-                if key in group and not (table == "robot" and key == "dh"):
-                    for other in alts:
-                        if other is not group:
+                if key in group:
+                    for other in alts:  # a robot table or urdf keeps the name as its label
+                        if other is not group and not (table == "robot" and other == ("name",)):
                             for k in other:
                                 node.pop(k, None)
         node[key] = value
         return
     if key not in node and field in _VECTOR_DEFAULTS:
         node[key] = list(_VECTOR_DEFAULTS[field])
+    if key == "offset" and key not in node and isinstance(node.get("a"), list):
+        node[key] = [0.0] * len(node["a"])   # a robot table's joint offsets default to zeros
     target = node.get(key)
     for n, p in enumerate(idx):
         j = int(p)
@@ -526,6 +522,21 @@ def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
             target[j] = value
         else:
             target = target[j]
+
+
+def _builtin_as_table(rob: dict[str, Any], key: str, dotted: str) -> None:
+    """Write a built-in arm out as its ``dh``/``mdh`` table (with its base, tool and limits),
+    so that an override can change one entry of it."""
+    arm = ARMS.get(str(rob.get("name", "puma560")).lower())
+    if arm is None or any(k in rob for k in SOURCES) or arm.modified != (key == "mdh"):
+        kind = "modified" if key == "mdh" else "standard"
+        raise ScenarioError(dotted, f"no {key} table to modify (the robot is not a built-in "
+                                    f"{kind}-DH arm)")
+    rob[key] = {k: getattr(arm, k).tolist() for k in _KEYS[f"robot.{key}"]}
+    rob.setdefault("base", arm.base.tolist())
+    rob.setdefault("tool", arm.tool.tolist())
+    if arm.qlim is not None and not any(k in rob for k in ("qlim", "q_min", "q_max")):
+        rob["q_min"], rob["q_max"] = arm.qlim[0].tolist(), arm.qlim[1].tolist()
 
 
 def with_overrides(base: Scenario | Mapping[str, Any], overrides: Mapping[str, Any],

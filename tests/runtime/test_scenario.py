@@ -11,6 +11,7 @@ import pytest
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.model.camera import project, rotation, rotx, roty, rotz
 from vsgen.runtime.model.kinematics import PUMA560, fkine
+from vsgen.runtime.model.robots import ARMS
 from vsgen.runtime.scenario import ScenarioError
 
 DEG = np.pi / 180
@@ -178,8 +179,9 @@ BAD = [
     ({"controller.sign_guard": 1}, "controller.sign_guard"),
     ({"controller.law": "pid"}, "controller.law"),
     ({"configuration": "eye_to_hand"}, "configuration"),
-    ({"robot.name": "ur5"}, "robot.name"),
-    ({"robot.dh": {"a": [0] * 5, "d": [0] * 5, "alpha": [0] * 5}}, "robot.dh.a"),
+    ({"robot.name": "kuka"}, "robot.name"),
+    ({"robot.dh": {"a": [0] * 6, "d": [0] * 5, "alpha": [0] * 6}}, "robot.dh.d"),
+    ({"robot.dh": {"a": [0] * 5, "d": [0] * 5, "alpha": [0] * 5}}, "start.q0"),
     ({"robot.dh": {"a": [0] * 6, "d": [0] * 6}}, "robot.dh.alpha"),
     ({"points.x_p": [[1.1, 0, 0.2], [1.1, 0.1, 0.2], [1.1, 0, 0.3]]}, "points.x_p"),
     ({"points.x_p": [[1.1, 0], [1.1, 0.1], [1.1, 0], [1, 1]]}, "points.x_p"),
@@ -229,7 +231,7 @@ def test_error_messages_say_what_is_allowed():
         sc.from_input(d)
     d = s1_input()
     d["start"]["q0"] = [0.0] * 7
-    with pytest.raises(ScenarioError, match="6-joint"):
+    with pytest.raises(ScenarioError, match="6 numbers .one per joint"):
         sc.from_input(d)
 
 
@@ -292,7 +294,8 @@ def test_defaults_for_optional_sections():
     assert s.controller == sc.ControllerSettings("adaptive", 1e-4, "auto", 0.05, "group", 0.1,
                                                  None, 1.0, True)
     assert s.integrator == sc.IntegratorSettings("rk4", 1e-3, 10.0)
-    assert s.dh == PUMA560 and s.robot_name == "puma560" and s.description == ""
+    assert s.dh == ARMS["puma560"] and s.robot_name == "puma560" and s.description == ""
+    assert s.arm is s.dh and s.dh.qlim is not None
     for truth, hat in (("A_bar", "A_bar_hat"), ("R_c", "R_c_hat"), ("p_c", "p_c_hat"),
                        ("x_p", "x_p_hat")):
         np.testing.assert_array_equal(getattr(s, truth), getattr(s, hat))
@@ -301,7 +304,8 @@ def test_defaults_for_optional_sections():
 
 def test_explicit_dh_and_alternative_forms_match_the_builtin():
     d = s1_input()
-    d["robot"] = {"dh": {k: getattr(PUMA560, k).tolist() for k in ("a", "d", "alpha")}}
+    d["robot"] = {"dh": {k: getattr(PUMA560, k).tolist() for k in ("a", "d", "alpha")},
+                  "qlim": ARMS["puma560"].qlim.tolist()}
     cam = d["camera"]
     for k in ("fku", "fkv", "u0", "v0", "phi_deg", "R_c"):
         del cam[k]
