@@ -293,7 +293,10 @@ def scenario_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     """``vsgen scenario NAME``: print a built-in scenario's TOML (``> my.toml`` to edit it)."""
     out, err = stdout or sys.stdout, stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = ("usage: vsgen scenario NAME\n\nPrint a built-in scenario as TOML, e.g. "
+    if argv and argv[0] == "new":
+        from vsgen.runtime.io.scenario_cli import new_main  # noqa: PLC0415
+        return new_main(argv[1:], out, err)
+    usage = ("usage: vsgen scenario NAME | vsgen scenario new --help\n\nPrint a built-in scenario as TOML, e.g. "
              "'vsgen scenario S1 > my.toml', then 'vsgen simulate my.toml'.\n"
              f"built-in scenarios: {', '.join(sc.BUILTIN)}\n")
     if not argv or argv[0] in ("-h", "--help"):
