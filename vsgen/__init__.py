@@ -20,9 +20,11 @@ try:
 except _metadata.PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["__version__", "simulate", "load_scenario", "scenarios", "load_run", "figures",
-           "SimResult", "Scenario", "VsgenError", "FieldError"]
-_API = {"simulate", "load_scenario", "scenarios", "load_run", "figures", "SimResult", "Scenario"}
+__all__ = ["__version__", "simulate", "load_scenario", "scenarios", "new_scenario",
+           "scenario_from", "load_run", "figures", "SimResult", "Scenario", "VsgenError",
+           "FieldError"]
+_API = {"simulate", "load_scenario", "scenarios", "new_scenario", "scenario_from", "load_run",
+        "figures", "SimResult", "Scenario"}
 _ERRORS = {"VsgenError", "FieldError"}
 
 

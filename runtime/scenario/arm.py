@@ -195,6 +195,8 @@ def read_arm(d: Mapping[str, Any], base_dir: Path | None = None) -> tuple[Arm, s
     arm, label = _source(rob, base_dir)
     try:
         return _limits(_frames(arm, rob), rob), label
+    except ScenarioError:
+        raise
     except ValueError as e:  # the model's own checks (e.g. an arm refused by DH or Chain)
         raise ScenarioError("robot", str(e)) from None
 
