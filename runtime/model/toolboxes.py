@@ -45,7 +45,7 @@ def dh_from_rtb(robot: Any) -> DH:
     lims = [getattr(lk, "qlim", None) for lk in links]
     qlim = None
     if all(lim is not None for lim in lims):
-        qlim = np.array([[float(lim[0]) for lim in lims], [float(lim[1]) for lim in lims]])
+        qlim = np.array(lims, dtype=float).reshape(len(links), 2).T
     return DH(a=[float(lk.a) for lk in links], d=[float(lk.d) for lk in links],
               alpha=[float(lk.alpha) for lk in links],
               offset=[float(lk.offset) for lk in links], modified=bool(robot.mdh),

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +31,7 @@ __all__ = ["RTB_PREFIX", "SOURCES", "read_arm", "arm_record", "rpy_to_matrix", "
 RTB_PREFIX = "rtb:"
 SOURCES = ("dh", "mdh", "chain", "urdf")
 DEFAULT = "puma560"
-Arm = DH | Chain
+Arm: TypeAlias = DH | Chain
 
 
 def rpy_to_matrix(rpy: Any) -> NDArray[np.float64]:

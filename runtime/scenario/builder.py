@@ -95,12 +95,13 @@ def _check_options(arm: Any, q_d: NDArray, n_points: int, size: float, distance:
 def _start(arm: Any, q_d: NDArray, ref: dict[str, Any], offset: Sequence[float] | None):
     if offset is None:
         six = np.round(np.array(ref["start"]["q0"]) - np.array(ref["goal"]["q_d"]), 12)
-        offset = six if arm.n == six.size else np.concatenate(
+        off = six if arm.n == six.size else np.concatenate(
             [six[:min(5, arm.n - 1)], np.full(max(arm.n - 6, 0), EXTRA_OFFSET), six[-1:]])
-    off = np.asarray(offset, dtype=float).reshape(-1)
+    else:
+        off = np.asarray(offset, dtype=float).reshape(-1)
     if off.size != arm.n or not np.all(np.isfinite(off)):
         raise ScenarioError("start_offset", f"needs {arm.n} finite values (one per joint), "
-                                            f"got {list(offset)!r}")
+                                            f"got {off.tolist()!r}")
     q0 = np.round(q_d + off, 12)
     if arm.qlim is not None and np.any((q0 < arm.qlim[0]) | (q0 > arm.qlim[1])):
         raise ScenarioError("start_offset", f"puts the start q0 = {q0.tolist()} outside the "

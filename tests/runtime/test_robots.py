@@ -136,3 +136,24 @@ def test_urdf_errors_name_the_joint_or_link(tmp_path):
     bad.write_text("<robot><link></robot>")
     with pytest.raises(URDFError, match="cannot read"):
         chain_from_urdf(bad, "a", "b")
+
+
+def test_chain_checks_its_shape_and_compares_by_value():
+    from vsgen.runtime.model.kinematics import Chain, chain_of, fkine_all
+    c = chain_of(ARMS["panda"])
+    same = Chain(np.array(c.pre), np.array(c.post), np.array(c.offset), c.qlim)
+    assert same == c and hash(same) == hash(c) and not c.plain and c.pre.flags.writeable is False
+    pre = np.array(c.pre)
+    pre[2, 0, 3] += 1e-3
+    assert Chain(pre, c.post, c.offset, c.qlim) != c
+    with pytest.raises(ValueError, match="Chain.post"):
+        Chain(c.pre, c.post[:6], c.offset)
+    with pytest.raises(ValueError, match=r"Chain.pre\[1\]"):
+        Chain(np.ones((7, 4, 4)), c.post, c.offset)
+    with pytest.raises(ValueError, match="Chain.qlim"):
+        Chain(c.pre, c.post, c.offset, qlim=np.zeros((2, 7)))
+    q = RNG.normal(size=7)
+    T = fkine_all(q, c)
+    R, x = fkine(q, ARMS["panda"])
+    assert len(T) == 8 and np.allclose(T[-1][:3, :3], R, atol=1e-13) and np.allclose(
+        T[-1][:3, 3], x, atol=1e-13)

@@ -22,9 +22,9 @@ PANDA_Q = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
 RNG = np.random.default_rng(3)
 
 
-def _camera(pose=SE3()):
+def _camera(pose=None):
     return mvtb.CentralCamera(f=0.008, rho=10e-6, pp=(320, 240), imagesize=(640, 480),
-                              pose=pose)
+                              pose=SE3() if pose is None else pose)
 
 
 @pytest.mark.parametrize("model", ["UR5", "Panda", "Puma560", "KR5"])

@@ -143,3 +143,12 @@ def test_closed_loop_reprojects_the_logged_q(argv, tmp_path):
         expect = project(s.configuration, s.A_bar, s.R_c, s.p_c, s.x_p, *fkine(q, s.arm))[0]
         np.testing.assert_allclose(p, expect, rtol=0, atol=1e-9)
 
+
+
+def test_toml_writer_round_trips_every_builtin():
+    from vsgen.runtime.scenario.toml_text import to_toml
+    for name in sc.BUILTIN:
+        d = tomllib.loads(sc.builtin_toml(name))
+        text = to_toml(d, {"points": "a comment\non two lines", "start.q0": "q0"}, "head")
+        assert tomllib.loads(text) == d and "# a comment\n# on two lines\n[points]" in text
+        assert sc.from_input(tomllib.loads(text)) == sc.load(name)
