@@ -148,8 +148,10 @@ def test_chain_checks_its_shape_and_compares_by_value():
     assert Chain(pre, c.post, c.offset, c.qlim) != c
     with pytest.raises(ValueError, match="Chain.post"):
         Chain(c.pre, c.post[:6], c.offset)
+    bad = np.array(c.pre)
+    bad[1] = np.ones((4, 4))
     with pytest.raises(ValueError, match=r"Chain.pre\[1\]"):
-        Chain(np.ones((7, 4, 4)), c.post, c.offset)
+        Chain(bad, c.post, c.offset)
     with pytest.raises(ValueError, match="Chain.qlim"):
         Chain(c.pre, c.post, c.offset, qlim=np.zeros((2, 7)))
     q = RNG.normal(size=7)
