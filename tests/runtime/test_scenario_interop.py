@@ -39,6 +39,15 @@ def test_rtb_names_give_the_toolbox_kinematics(model):
         np.testing.assert_allclose(jacob0(q, arm), theirs.jacob0(q), atol=1e-12)
 
 
+def test_rtb_name_round_trips_without_the_toolbox_on_reload(tmp_path):
+    from vsgen.runtime.scenario.builder import new_input
+    s = sc.from_input(new_input("rtb:UR5", [0.3, -1.3, 1.6, -1.9, -1.4, 0.3]))
+    d = s.to_dict()
+    assert d["robot"]["name"] == "rtb:UR5" and "dh" in d["robot"]   # rebuilt from the table
+    (tmp_path / "scenario.json").write_text(json.dumps(d))
+    assert sc.load(tmp_path / "scenario.json") == s
+
+
 def test_prismatic_and_unknown_models_are_refused():
     for name, match in (("rtb:Stanford", "prismatic"), ("rtb:NoSuchArm", "has no model")):
         with pytest.raises(ScenarioError, match=match) as e:

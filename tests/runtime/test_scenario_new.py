@@ -152,3 +152,16 @@ def test_toml_writer_round_trips_every_builtin():
         text = to_toml(d, {"points": "a comment\non two lines", "start.q0": "q0"}, "head")
         assert tomllib.loads(text) == d and "# a comment\n# on two lines\n[points]" in text
         assert sc.from_input(tomllib.loads(text)) == sc.load(name)
+
+
+def test_vsgen_simulate_accepts_the_output(tmp_path):
+    from vsgen.runtime.io.simulate_cli import simulate_main
+    _, text, _ = _run(["--robot", "ur5", "--q-d", UR5_Q, "--points", "4"])
+    (tmp_path / "case.toml").write_text(text)
+    out, err = io.StringIO(), io.StringIO()
+    code = simulate_main([str(tmp_path / "case.toml"), "--backend", "numpy", "--T", "0.005",
+                          "--no-figures", "--quiet", "--out", str(tmp_path / "run")], out, err)
+    assert code == 0, err.getvalue()
+    from vsgen.runtime.io.simulate_cli import load_source
+    ran = sc.with_overrides(sc.load(tmp_path / "case.toml"), {"integrator.T": 0.005})
+    assert load_source(str(tmp_path / "run" / "scenario.json")) == ran
