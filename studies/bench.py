@@ -4,10 +4,10 @@ Each figure is the median over repeats with its spread (min, p25, p75, number of
 ratios between routes are taken from medians of the SAME run, and the routes are measured
 interleaved (one sample of every route per round) so that a busy phase of a shared machine hits
 them alike. With ``--json`` the figures go to stdout as one JSON object (the table to stderr);
-without it the table goes to stdout. ``--out FILE`` also writes the JSON. Targets of the issues
+without it the table goes to stdout. ``--out FILE`` also writes the JSON. Performance targets
 are checked and reported (``targets``), never asserted.
 
-Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
+Figures (configuration camera_in_hand, p = 120, S1 of docs/scenarios.md#s1):
 
 * ``derive_s``: ``vsgen.derive.emit.generate(tmpdir)`` (derivation + emission of generated/);
   ``verify_s``: ``vsgen.derive.verify.run()``.
@@ -30,7 +30,7 @@ Figures (configuration camera_in_hand, p = 120, S1 of NOTES.md §4):
   says which and by how much. Ratios ``sim_casadi_over_c``, ``sim_numpy_over_c``.
 * ``sweep_runs_per_min``: throughput of ``vsgen sweep S1 --runs 8`` (its summary.json, local
   cluster start included), when ``vsgen.studies.sweep`` exists; ``sweep_run_s`` one run inside a
-  worker; ``extra.sweep_projected_200_runs_s`` projects the issue's 200-run campaign from them.
+  worker; ``extra.sweep_projected_200_runs_s`` projects a 200-run campaign from them.
 """
 from __future__ import annotations
 
@@ -61,7 +61,7 @@ CONFIG = "camera_in_hand"
 SCENARIO = "S1"
 O2_FLAGS = ["-std=c99", "-O2", "-fPIC", "-shared"]
 
-# the issues' targets: key -> (operator, limit)
+# performance targets: key -> (operator, limit)
 TARGETS = {
     "c_step_us": ("<=", 20.0),
     "c_core_us": ("<=", 3.0),
@@ -558,7 +558,7 @@ def table(result: dict[str, Any]) -> str:
         lines.append(f"{key:<28} {_fmt(st['median']):>9} {_fmt(st['min']):>9} {_fmt(st['p25']):>9} "
                      f"{_fmt(st['p75']):>9} {st['n']:>4}  {st['unit']:<5} {tgt}")
     if result["targets"]:
-        lines += ["", "targets of the issues (medians)"]
+        lines += ["", "performance targets (medians)"]
         lines += [f"  {k:<28} {_fmt(t['value']):>9} {t['op']} {t['limit']:g}  "
                   f"{'ok' if t['met'] else 'MISSED'}" for k, t in result["targets"].items()]
     if result["ratios"]:

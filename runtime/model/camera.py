@@ -1,6 +1,6 @@
 """Pin-hole camera model (eq. 5, 29) and small rotation helpers, numpy only.
 
-``project`` covers both configurations with one name per role (NOTES.md §1):
+``project`` covers both configurations with one name per role (docs/conventions.md#data-conventions):
 
 * ``"camera_in_hand"`` (eq. 29): m̄_i = R_c (R_rᵀ (x_pi − x_r) + p_c); ``R_c`` rotates EE
   coordinates into camera coordinates, ``p_c`` is the EE-frame offset of (29), ``x_p`` the target

@@ -1,4 +1,4 @@
-"""The controller's gains from a scenario: α of (45)-(47), the group-scaled Γ(0) of NOTES §4,
+"""The controller's gains from a scenario: α of (45)-(47), the group-scaled Γ(0) of docs/scenarios.md#gamma0,
 the |u|∞ limit by uniform scaling, and the stability number k·λmax(Z⁻¹ΠΠ̂ᵀ)·dt."""
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def auto_alpha(z0: NDArray[np.float64], epsilon: float) -> float:
 def group_gamma0(theta_hat0: NDArray[np.float64], groups: list[str], Wbar: NDArray[np.float64],
                  z_hat: NDArray[np.float64], alpha: float, dt: float, target: float,
                  epsilon: float) -> tuple[NDArray[np.float64], float, float]:
-    """The group-scaled Γ(0) of NOTES §4: Γ0_jj = c·rms_g(Θ̂(0))² over the entry's group g (row
+    """The group-scaled Γ(0) of docs/scenarios.md#gamma0: Γ0_jj = c·rms_g(Θ̂(0))² over the entry's group g (row
     u/v/z × rotation/translation/constant; a group of zeros takes the RMS of all of Θ̂(0)), with c
     such that λmax(α D⁻¹ W̄ Γ0 W̄ᵀ)·dt = ``target`` at t = 0 (D: the predicted depths of the rows,
     floored at ε). Returns the diagonal, c, and λ for c = 1."""

@@ -1,4 +1,4 @@
-"""The one definition of the pixel-error figure every output reports (NOTES §1)."""
+"""The one definition of the pixel-error figure every output reports (docs/conventions.md#data-conventions)."""
 from __future__ import annotations
 
 import numpy as np

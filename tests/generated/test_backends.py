@@ -1,4 +1,4 @@
-"""The runtime backends (issue 3): every public function agrees across the C, CasADi and numpy
+"""The runtime backends: every public function agrees across the C, CasADi and numpy
 routes and with direct SymEngine evaluation of the derivation's expressions; the C kernel's
 controller step and closed loop agree with the numpy algorithm and the CasADi loop; bad input,
 a manifest that does not match its files, a missing or failing compiler give a BackendError,

@@ -1,4 +1,4 @@
-"""The generated C (issue 3): strict C99 that compiles warning-free, no allocation, no mutable
+"""The generated C: strict C99 that compiles warning-free, no allocation, no mutable
 static state, and a plain-C harness (tests/generated/harness.c) that runs the kernel's
 controller_step and sim_step under AddressSanitizer + UndefinedBehaviorSanitizer (and valgrind)
 with caller-allocated buffers, printing what the ctypes route of the C backend computes."""

@@ -1,6 +1,6 @@
-"""Acceptance runs of issue 4 (full horizons, C backend). RMS is per point, sqrt(Σ|e_i|²/N).
+"""Acceptance runs (full horizons, C backend). RMS is per point, sqrt(Σ|e_i|²/N).
 
-Figures measured in the design study (NOTES.md §5), with margin: S1 < 1 px at ≈ 1.3 s,
+The README's measured figures, with margin: S1 < 1 px at ≈ 1.3 s,
 < 0.5 px at ≈ 1.7 s, ≈ 0.37 px at 10 s, prediction ≈ 0.004 px; S2 < 1 px at ≈ 1.1–1.5 s,
 ≈ 0.14 px at 10 s; calibrated IBVS < 0.1 px at ≈ 6.8 s; k = 4e-4 diverges; a large Γ(0) stalls.
 """
@@ -39,7 +39,7 @@ def test_s1_default_settings():
     assert S["v_increases"] == 0
     assert S["min_z_hat"] >= sc.load("S1").controller.epsilon
     assert not [e for e in r.events if e["kind"] == "fov_exit"]
-    # the rest of NOTES §5: Θ̂ hardly moves, depths stay 15–25 % off, 0.1 px not reached
+    # the rest of the README's finding: Θ̂ hardly moves, depths stay 15–25 % off, 0.1 px not reached
     assert S["theta_hat_rel_change"] < 0.1 and S["t_01px"] is None
     assert all(0.1 < d < 0.3 for d in S["depth_rel_error_final"])
 

@@ -1,6 +1,6 @@
 """The closed-loop simulator on the real backends: short horizons, outputs, bad input, monitors.
 
-The full-length acceptance runs of issue 4 are in test_acceptance.py.
+The full-length acceptance runs are in test_acceptance.py.
 """
 from __future__ import annotations
 
