@@ -176,16 +176,27 @@ def test_log_every_must_be_positive():
         Simulation("S1", "numpy", log_every=0)
 
 
-@pytest.mark.e2e
-def test_one_hour_at_1khz_with_decimated_log(tmp_path):
-    out = tmp_path / "hour"
-    rc, _, err = run_cli(["S1", "--T", "3600", "--log-every", "100", "--quiet",
+def _long_decimated_run(tmp_path, T: int) -> None:
+    out = tmp_path / "long"
+    rc, _, err = run_cli(["S1", "--T", str(T), "--log-every", "100", "--quiet",
                           "--no-figures", "--out", str(out)])
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["samples"] == 3_600_001 and summary["status"] in ("converged", "ok")
+    assert summary["samples"] == 1000 * T + 1 and summary["status"] in ("converged", "ok")
     with np.load(out / "trajectory.npz") as z:
-        assert z["t"].size == 36_001 and z["t"][-1] == pytest.approx(3600.0)
+        assert z["t"].size == 10 * T + 1 and z["t"][-1] == pytest.approx(float(T))
+
+
+@pytest.mark.slow
+def test_one_hour_at_1khz_with_decimated_log(tmp_path):
+    """The full hour (3.6 million samples, 36,001 logged rows): about 15 min on 2 busy cores."""
+    _long_decimated_run(tmp_path, 3600)
+
+
+@pytest.mark.e2e
+def test_ten_minutes_at_1khz_with_decimated_log(tmp_path):
+    """The same path at a horizon the test budget affords (600,001 samples, 6,001 rows)."""
+    _long_decimated_run(tmp_path, 600)
 
 
 # ------------------------------------------------------------------ signals
