@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any, Sequence, TextIO
+from collections.abc import Sequence
+from typing import Any, TextIO
 
 from vsgen.runtime.model.camera import CONFIGURATIONS
 from vsgen.runtime.scenario.builder import DEFAULTS, REFERENCE, new_input

@@ -21,7 +21,8 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

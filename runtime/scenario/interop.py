@@ -5,8 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from vsgen.runtime.model.toolboxes import (ToolboxError, camera_intrinsics, camera_pose,
-                                           dh_from_rtb)
+from vsgen.runtime.model.toolboxes import ToolboxError, camera_intrinsics, camera_pose, dh_from_rtb
 from vsgen.runtime.scenario.arm import arm_record
 from vsgen.runtime.scenario.fields import ScenarioError
 

@@ -139,7 +139,7 @@ def test_closed_loop_reprojects_the_logged_q(argv, tmp_path):
                     f"{'modified DH' if getattr(s.arm, 'modified', False) else 'chain/base/tool'}"
                     f"): {e}")
     tr = result.trajectory
-    for q, p in zip(tr["q"], tr["p"]):
+    for q, p in zip(tr["q"], tr["p"], strict=True):
         expect = project(s.configuration, s.A_bar, s.R_c, s.p_c, s.x_p, *fkine(q, s.arm))[0]
         np.testing.assert_allclose(p, expect, rtol=0, atol=1e-9)
 
