@@ -56,32 +56,14 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project, rotation
-from vsgen.runtime.model.camera import A_bar as make_A_bar
+from vsgen.runtime.model.camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
 from vsgen.runtime.model.kinematics import DH, Chain, fkine
 from vsgen.runtime.model.robots import ARMS
 from vsgen.runtime.scenario.arm import SOURCES, arm_record, read_arm
 from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
-    _ALTERNATIVES,
-    _CONTROLLER_DEFAULTS,
-    _INTEGRATOR_DEFAULTS,
-    _KEYS,
-    ROT_TOL,
-    ScenarioError,
-    _array,
-    _check_keys,
-    _choice,
-    _is_num,
-    _num,
-    _plain,
-    _points,
-    _pos_int,
-    _ro,
-    _rot,
-    _table,
-    _unknown,
-    _vec,
-)
+    _ALTERNATIVES, _CONTROLLER_DEFAULTS, _INTEGRATOR_DEFAULTS, _KEYS, ROT_TOL, ScenarioError,
+    _array, _check_keys, _choice, _is_num, _num, _plain, _points, _pos_int, _ro, _rot, _table,
+    _unknown, _vec)
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
            "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
