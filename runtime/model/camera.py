@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["CONFIGURATIONS", "A_bar", "mbar", "project", "rotation", "rotx", "roty", "rotz",
+__all__ = ["CONFIGURATIONS", "A_bar", "mbar", "camera_frame", "project", "rotation", "rotx", "roty", "rotz",
            "is_rotation"]
 
 CONFIGURATIONS = ("camera_in_hand", "fixed_camera")
@@ -44,6 +44,19 @@ def mbar(configuration: str, R_c: ArrayLike, p_c: ArrayLike, x_p: ArrayLike,
         return R_c @ (R_r.T @ (X - x_r) + p_c)
     if configuration == "fixed_camera":
         return R_c @ (x_r + R_r @ X - p_c)
+    raise ValueError(f"configuration must be one of {CONFIGURATIONS}, got {configuration!r}")
+
+
+def camera_frame(configuration: str, R_c: ArrayLike, p_c: ArrayLike, R_r: ArrayLike,
+                 x_r: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The camera's base->camera rotation and its centre in the base frame: camera-in-hand (29)
+    R_c R_rᵀ and x_r − R_r p_c (where m̄ = 0); fixed camera R_c and p_c (= x_c)."""
+    R_c, p_c = np.asarray(R_c, float), np.asarray(p_c, float).reshape(3)
+    if configuration == "camera_in_hand":
+        R_r = np.asarray(R_r, float)
+        return R_c @ R_r.T, np.asarray(x_r, float).reshape(3) - R_r @ p_c
+    if configuration == "fixed_camera":
+        return R_c, p_c
     raise ValueError(f"configuration must be one of {CONFIGURATIONS}, got {configuration!r}")
 
 

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vsgen.runtime.model.camera import camera_frame
 from vsgen.runtime.model.kinematics import fkine
 
 __all__ = ["VerdictThresholds", "camera_poses", "verdict_fields", "progress_stalled",
@@ -66,10 +67,8 @@ def camera_poses(scenario: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.floa
     mean_pt = np.asarray(s.x_p, float).mean(axis=1)
     for j, qj in enumerate(q):
         R_r, x_r = fkine(qj, s.dh)
-        if in_hand:
-            R_cam[j], centre[j], target[j] = s.R_c @ R_r.T, x_r - R_r @ s.p_c, mean_pt
-        else:
-            R_cam[j], centre[j], target[j] = s.R_c, s.p_c, x_r + R_r @ mean_pt
+        R_cam[j], centre[j] = camera_frame(s.configuration, s.R_c, s.p_c, R_r, x_r)
+        target[j] = mean_pt if in_hand else x_r + R_r @ mean_pt
     return R_cam, centre, target
 
 

@@ -21,7 +21,8 @@ from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 (registers the 3-D project
 
 from vsgen.runtime.io.figures.base import (colours, decimate_indices, events, log_y, new_figure,
                                            time_axes, titled)
-from vsgen.runtime.model.kinematics import fkine_all, jacob0
+from vsgen.runtime.model.camera import camera_frame
+from vsgen.runtime.model.kinematics import fkine, fkine_all, jacob0
 
 __all__ = ["camera_velocity_figure", "camera_path_figure", "conditioning_figure",
            "camera_poses", "camera_twist", "GEOMETRY_SAMPLES", "CONDITION_SAMPLES"]
@@ -32,17 +33,12 @@ CONDITION_SAMPLES = 150
 
 def camera_poses(scenario: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Base→camera rotations (n, 3, 3) and camera centres in the base frame (n, 3)."""
-    Rc, pc = np.asarray(scenario.R_c, float), np.asarray(scenario.p_c, float).reshape(3)
     rots, centres = [], []
     for qk in q:
-        T = fkine_all(qk, scenario.dh)[-1]
-        R_r, x_r = T[:3, :3], T[:3, 3]
-        if scenario.configuration == "camera_in_hand":
-            rots.append(Rc @ R_r.T)
-            centres.append(x_r - R_r @ pc)
-        else:
-            rots.append(Rc)
-            centres.append(pc)
+        R_cam, c = camera_frame(scenario.configuration, scenario.R_c, scenario.p_c,
+                                *fkine(qk, scenario.dh))
+        rots.append(R_cam)
+        centres.append(c)
     return np.array(rots), np.array(centres)
 
 
@@ -54,11 +50,10 @@ def camera_twist(scenario: Any, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarra
     Rc, pc = np.asarray(scenario.R_c, float), np.asarray(scenario.p_c, float).reshape(3)
     vs, ws = [], []
     for qk, uk in zip(q, u):
-        T = fkine_all(qk, scenario.dh)[-1]
+        R_r, _ = fkine(qk, scenario.dh)
         tw = jacob0(qk, scenario.dh) @ uk
         v, w = tw[:3], tw[3:]
         if scenario.configuration == "camera_in_hand":
-            R_r = T[:3, :3]
             R = Rc @ R_r.T
             vs.append(R @ (v + np.cross(w, -R_r @ pc)))
         else:
@@ -120,9 +115,9 @@ def camera_path_figure(d: Mapping[str, Any], info: Mapping[str, Any],
         path = camera_poses(scenario, q)[1]
         pts = [X]
     else:
-        ee = [fkine_all(qk, scenario.dh)[-1] for qk in q]
-        path = np.array([T[:3, 3] for T in ee])
-        pts = [ee[k][:3, :3] @ X + ee[k][:3, 3:4] for k in (0, -1)]
+        ee = [fkine(qk, scenario.dh) for qk in q]
+        path = np.array([x for _, x in ee])
+        pts = [ee[k][0] @ X + ee[k][1][:, None] for k in (0, -1)]
     fig = new_figure(7.6, 6.4)
     ax = fig.add_subplot(projection="3d")
     cols = colours(X.shape[1])
@@ -170,8 +165,7 @@ def _conditions(d: Mapping[str, Any], scenario: Any, idx: np.ndarray) -> dict[st
     theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
     out: dict[str, list[float]] = {"Pi_hat": [], "Pi": [], "J_r": []}
     for k in idx:
-        T = fkine_all(d["q"][k], s.dh)[-1]
-        R_r, x_r = T[:3, :3], T[:3, 3]
+        R_r, x_r = fkine(d["q"][k], s.dh)
         J = jacob0(d["q"][k], s.dh)
         p = d["p"][k]
         out["J_r"].append(_cond(J))
