@@ -19,7 +19,8 @@ Figures (configuration camera_in_hand, p = 120, S1 of docs/scenarios.md#s1):
   10000 calls); ``c_core_us``: the CasADi-generated ``<prefix>_core`` in the same program;
   ``c_rhs_us``, ``c_sim_step_us`` likewise (the full vector field, one RK4 step);
   ``c_step_minus_core_us`` = c_step_us − c_core_us estimates the Γ algebra;
-  ``c_step_O2_us`` / ``c_core_O2_us``: the same against the -O2 library of the compile section. ``c_step_ctypes_us``: controller_step through ctypes from Python;
+  ``c_step_O2_us`` / ``c_core_O2_us``: the same against the -O2 library of the compile section.
+  ``c_step_ctypes_us``: controller_step through ctypes from Python;
   ``ctypes_overhead_us``: ``<prefix>_work_size()`` through ctypes (a trivial call).
 * ``casadi_step_us`` / ``numpy_step_us`` (and ``c_api_step_us``): the same step from Python on
   a backend's public API: control + predict + saturation + regressors + numpy
@@ -49,8 +50,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -462,7 +464,7 @@ class Bench:
                 self.extra[f"sim_{route}_status"] = status
                 self.extra[f"sim_{route}_steps_run"] = n_steps
         extrapolated: dict[str, Any] = {}
-        for route, (be, s_h, factor) in routes.items():
+        for route, (_be, s_h, factor) in routes.items():
             note = f"S1 {T:g} s at dt = {s.integrator.dt:g}, {s.integrator.method}"
             if factor != 1.0:
                 extrapolated[route] = {"horizon_s": s_h.integrator.T, "factor": factor,

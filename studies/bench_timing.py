@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 TIMING_C = r"""/* vsgen bench: a timing loop over the generated kernel (written by vsgen bench). */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>

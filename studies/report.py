@@ -20,17 +20,17 @@ import platform
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from vsgen.studies import report_theory as rt
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder
-from vsgen.studies.report_md import (adaptation_section, identifiability_rows, num, table,
-                                     theorem_section)
+from vsgen.studies import report_theory as rt
+from vsgen.studies.report_md import adaptation_section, identifiability_rows, num, table, theorem_section
 
 __all__ = ["report_main", "SECTIONS", "Settings"]
 
@@ -314,6 +314,7 @@ class Report:
 
 def _save(fig: Any, path: Path) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
+
     from vsgen.runtime.io.output import atomic_target  # noqa: PLC0415
     try:
         with atomic_target(path) as fh:
@@ -350,7 +351,7 @@ def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
     texts[SECTIONS[1]] = rep.section(SECTIONS[1], lambda: ver(1) if holder else
                                      "See section 1: the verification did not complete.")
     for title, fn in zip(SECTIONS[2:], (rep.baselines, rep.theorem, rep.identifiability,
-                                        rep.monte_carlo, rep.benchmark)):
+                                        rep.monte_carlo, rep.benchmark), strict=False):
         texts[title] = rep.section(title, fn)
     wall = time.perf_counter() - t0
     mode = "quick (short horizons: a smoke test, not the paper's figures)" if cfg.quick else "full"

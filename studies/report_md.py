@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -84,8 +85,8 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
             f"{num(modes['spread'], '.2g')}×; fastest mode k·λmax·dt = "
             f"{num(modes['stability_number'], '.3g')} (RK4 limit 2.785).", ""]
     out.append(table(("mode", "eigenvalue of kZ⁻¹ΠΠ̂ᵀ [1/s]", "time constant [s]"),
-                     [(i + 1, _eig(v), num(t, ".4g"))
-                      for i, (v, t) in enumerate(zip(modes["nonzero"], modes["time_constants"]))]))
+                     [(i + 1, _eig(v), num(t, ".4g")) for i, (v, t) in
+                      enumerate(zip(modes["nonzero"], modes["time_constants"], strict=True))]))
     out += ["", f"The error's late decay (log-linear fit over the last 40 % of the run) has "
             f"τ ≈ {num(modes['measured_tau'], '.3g')} s: the slowest modes set the rate. The "
             f"fastest mode's stability number at t = 0 is {num(sn, '.3g')} against "
@@ -106,7 +107,7 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
                       f"rank ∫W̄ᵀW̄ (of {n51})", "λmax ∫W̄ᵀW̄", "smallest nonzero λ"),
                      [(f"{w['t0']:.3g}–{w['t1']:.3g}", num(w["eig50"][0]), num(w["eig50"][-1]),
                        num(c), w["rank50"], w["rank51"], num(w["eig51"][0]),
-                       num(w["eig51"][w["rank51"] - 1])) for w, c in zip(wins, cond50)]))
+                       num(w["eig51"][w["rank51"] - 1])) for w, c in zip(wins, cond50, strict=False)]))
     out += ["", f"![PE spectra]({figs['pe']})", "",
             "### 4.4 The Lyapunov function", "",
             f"V = ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (true Θ): {lyap['increases']} increases beyond "

@@ -26,9 +26,10 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
 from vsgen.runtime.scenario import ScenarioError

@@ -27,8 +27,8 @@ from typing import Any
 
 from vsgen.studies.sweep_spec import SweepError
 
-__all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "check_scheduler", "MAX_ATTEMPTS",
-           "SWEEP_EXTRA"]
+__all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "check_scheduler",
+           "MAX_ATTEMPTS", "SWEEP_EXTRA"]
 
 MAX_ATTEMPTS = 3
 SWEEP_EXTRA = "vsgen[sweep]"
@@ -68,7 +68,7 @@ class DaskRunner(Runner):
                 failed: Failed) -> Iterator[tuple[int, Record]]:
         from distributed import as_completed  # noqa: PLC0415
         futures = self.client.map(fn, [t for _, t in tasks], pure=False)
-        index = {f.key: i for f, (i, _) in zip(futures, tasks)}
+        index = {f.key: i for f, (i, _) in zip(futures, tasks, strict=False)}
         try:
             for fut in as_completed(futures):
                 i = index[fut.key]

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import matplotlib
 
@@ -80,7 +81,7 @@ def _success_rate(records: Sequence[Mapping[str, Any]], title: str, path: Path) 
     ok = np.array([r.get("status") in SUCCESS for r in recs], dtype=float)
     n = np.arange(1, ok.size + 1)
     rate = np.cumsum(ok) / n if ok.size else ok
-    band = np.array([wilson(int(k), int(m)) for k, m in zip(np.cumsum(ok), n)]) \
+    band = np.array([wilson(int(k), int(m)) for k, m in zip(np.cumsum(ok), n, strict=False)]) \
         if ok.size else np.zeros((0, 2))
     if ok.size:
         a2.fill_between(n, band[:, 0], band[:, 1], color="C0", alpha=0.2, label="95 % Wilson")
@@ -136,7 +137,7 @@ def _varied(records: Sequence[Mapping[str, Any]], fields: Sequence[str], title: 
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.5 / (2.9 * nrow + 0.6) + 0.04,
                         top=1 - 0.6 / (2.9 * nrow + 0.6), hspace=0.55, wspace=0.3)
     ok = np.array([r.get("status") in SUCCESS for r in records], dtype=bool)
-    for ax, f in zip(axes.flat, fields):
+    for ax, f in zip(axes.flat, fields, strict=False):
         vals = [r.get("values", {}).get(f) for r in records]
         numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
         if numeric and len(set(vals)) > 1:
@@ -147,7 +148,7 @@ def _varied(records: Sequence[Mapping[str, Any]], fields: Sequence[str], title: 
             cnt = np.bincount(idx, minlength=len(cen))
             succ = np.bincount(idx, weights=ok.astype(float), minlength=len(cen))
             m = cnt > 0
-            ci = np.array([wilson(int(s), int(c)) for s, c in zip(succ[m], cnt[m])])
+            ci = np.array([wilson(int(s), int(c)) for s, c in zip(succ[m], cnt[m], strict=False)])
             rate = succ[m] / cnt[m]
             yerr = np.clip([rate - ci[:, 0], ci[:, 1] - rate], 0.0, None)
             ax.errorbar(cen[m], rate, yerr=yerr, fmt="o-",
@@ -155,7 +156,7 @@ def _varied(records: Sequence[Mapping[str, Any]], fields: Sequence[str], title: 
             ax.set_xlabel(f, fontsize=8)
         else:
             labels = sorted({json_label(v) for v in vals})
-            rate = [np.mean([o for v, o in zip(vals, ok) if json_label(v) == lab])
+            rate = [np.mean([o for v, o in zip(vals, ok, strict=False) if json_label(v) == lab])
                     for lab in labels]
             ax.bar(labels, rate, color="C0")
             ax.set_xlabel(f, fontsize=8)

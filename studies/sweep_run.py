@@ -17,12 +17,13 @@ import math
 import os
 import threading
 import time
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from vsgen.runtime import scenario as sc
-from vsgen.runtime.sim import simulation as _sim
 from vsgen.runtime.io.output import atomic_target, to_jsonable
+from vsgen.runtime.sim import simulation as _sim
 
 __all__ = ["run_one", "RESULT_COLUMNS", "Journal", "table_columns", "write_tables",
            "have_parquet", "SUCCESS"]

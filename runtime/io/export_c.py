@@ -15,9 +15,10 @@ import os
 import shutil
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from string import Template
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

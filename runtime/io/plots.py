@@ -24,8 +24,16 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from vsgen.runtime.io.figures import geometry, signals
-from vsgen.runtime.io.figures.base import (DPI, MAX_POINTS, decimate_indices, new_figure, save,
-                                           thresholds, log_y, time_axes)
+from vsgen.runtime.io.figures.base import (
+    DPI,
+    MAX_POINTS,
+    decimate_indices,
+    log_y,
+    new_figure,
+    save,
+    thresholds,
+    time_axes,
+)
 from vsgen.runtime.sim.metrics import rms_per_point
 
 __all__ = ["write_figures", "build_figures", "result_figures", "run_info", "compare_figure",

@@ -46,14 +46,14 @@ def chain_from_joints(kinds: Sequence[str], origins: Sequence[ArrayLike],
     pre, post, lim = [], [], []
     pending = np.eye(4)
     for kind, origin, axis, limit, name in zip(kinds, origins, axes, limits, names, strict=True):
-        O = np.asarray(origin, float).reshape(4, 4)
+        origin_T = np.asarray(origin, float).reshape(4, 4)
         if kind == "fixed":
-            pending = pending @ O
+            pending = pending @ origin_T
             continue
         if kind not in MOVING:
             raise URDFError(f"joint {name!r} is {kind}: only revolute chains are supported")
         A = align_z(axis)
-        pre.append(pending @ O @ A)
+        pre.append(pending @ origin_T @ A)
         post.append(A.T.copy())
         lim.append(limit if limit is not None else (-np.inf, np.inf))
         pending = np.eye(4)

@@ -1,5 +1,6 @@
 """V's monotonicity check is tied to the size of one integration step, not to |V|."""
 import numpy as np
+
 from vsgen.runtime.sim.monitors import HealthMonitor
 
 P_IN = np.array([100.0, 100.0, 500.0, 100.0, 500.0, 400.0, 100.0, 400.0])

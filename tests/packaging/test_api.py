@@ -103,6 +103,7 @@ def test_load_run_of_a_bad_folder(tmp_path: Path) -> None:
 
 def test_figures_are_figures_and_pyplot_free(run) -> None:
     import sys
+
     from matplotlib.figure import Figure
     figs = vsgen.figures(run)
     assert {"image_plane", "feature_errors", "camera_velocity", "camera_path_3d",

@@ -26,7 +26,7 @@ H = 1e-6          # central-difference step (s) for the rates along ν
 def dh_fkine(q: np.ndarray, a, d, alpha, offset) -> tuple[np.ndarray, np.ndarray]:
     """End-effector rotation and origin in the base frame of a standard-DH chain."""
     T = np.eye(4)
-    for qi, ai, di, al, off in zip(q, a, d, alpha, offset):
+    for qi, ai, di, al, off in zip(q, a, d, alpha, offset, strict=False):
         th = qi + off
         ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(al), np.sin(al)
         T = T @ np.array([[ct, -st * ca, st * sa, ai * ct], [st, ct * ca, -ct * sa, ai * st],

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vsgen.runtime.backends import closed_loop as closed_loop_module
 from vsgen.runtime.backends import load_backend
 from vsgen.runtime.backends.base import ClosedLoopState

@@ -1,7 +1,8 @@
 """Pin-hole projection (eq. 5, 29, fixed camera) and rotation helpers."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vsgen.runtime.model.camera import A_bar, is_rotation, mbar, project, rotation, rotx, roty, rotz
 
@@ -42,7 +43,8 @@ def test_camera_in_hand_matches_camera_pose_pipeline(seed):
     p_c, x_r = rng.normal(size=3) * 0.1, rng.normal(size=3)
     # camera pose in the base frame: axes R_r R_c^T, centre at -p_c in the EE frame
     R_bc, c = R_r @ R_c.T, x_r - R_r @ p_c
-    m_cam = rng.uniform(-0.3, 0.3, (3, 5)); m_cam[2] = rng.uniform(0.3, 2.0, 5)
+    m_cam = rng.uniform(-0.3, 0.3, (3, 5))
+    m_cam[2] = rng.uniform(0.3, 2.0, 5)
     x_p = R_bc @ m_cam + c[:, None]
     p, z = project("camera_in_hand", A, R_c, p_c, x_p, R_r, x_r)
     np.testing.assert_allclose(z, m_cam[2], atol=1e-12)
@@ -58,8 +60,10 @@ def test_fixed_camera_matches_homogeneous_pipeline(seed):
     R_c, R_r = random_rotation(rng), random_rotation(rng)
     x_c, x_r = rng.normal(size=3), rng.normal(size=3)
     s = rng.normal(size=(3, 4)) * 0.1
-    T_r = np.eye(4); T_r[:3, :3] = R_r; T_r[:3, 3] = x_r
-    T_cb = np.eye(4); T_cb[:3, :3] = R_c; T_cb[:3, 3] = -R_c @ x_c  # base -> camera
+    T_r = np.eye(4)
+    T_r[:3, :3], T_r[:3, 3] = R_r, x_r
+    T_cb = np.eye(4)  # base -> camera
+    T_cb[:3, :3], T_cb[:3, 3] = R_c, -R_c @ x_c
     m = (T_cb @ T_r @ np.vstack([s, np.ones(4)]))[:3]
     np.testing.assert_allclose(mbar("fixed_camera", R_c, x_c, s, R_r, x_r), m, atol=1e-12)
     p, z = project("fixed_camera", A, R_c, x_c, s, R_r, x_r)

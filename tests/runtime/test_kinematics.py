@@ -1,7 +1,8 @@
 """Forward kinematics and the base-frame geometric Jacobian of the truth side."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vsgen.runtime.model.camera import is_rotation
 from vsgen.runtime.model.kinematics import DH, PUMA560, ROBOTS, fkine, jacob0, link_transform
@@ -27,8 +28,10 @@ def test_link_transform_is_standard_dh():
     th, d, a, al = 0.3, 0.2, 0.5, -0.7
     Rz = np.array([[np.cos(th), -np.sin(th), 0, 0], [np.sin(th), np.cos(th), 0, 0],
                    [0, 0, 1, 0], [0, 0, 0, 1]])
-    Tz = np.eye(4); Tz[2, 3] = d
-    Tx = np.eye(4); Tx[0, 3] = a
+    Tz = np.eye(4)
+    Tz[2, 3] = d
+    Tx = np.eye(4)
+    Tx[0, 3] = a
     Rx = np.array([[1, 0, 0, 0], [0, np.cos(al), -np.sin(al), 0],
                    [0, np.sin(al), np.cos(al), 0], [0, 0, 0, 1]])
     np.testing.assert_allclose(link_transform(th, d, a, al), Rz @ Tz @ Tx @ Rx, atol=1e-15)
@@ -44,7 +47,8 @@ def test_jacob0_matches_central_differences(q):
     h = 1e-6
     Jfd = np.zeros((6, 6))
     for j in range(6):
-        dq = np.zeros(6); dq[j] = h
+        dq = np.zeros(6)
+        dq[j] = h
         Rp, xp = fkine(q + dq)
         Rm, xm = fkine(q - dq)
         Jfd[:3, j] = (xp - xm) / (2 * h)
@@ -59,7 +63,7 @@ def test_dh_table_checks_lengths_and_is_frozen():
         DH(a=[0, 1], d=[0, 0], alpha=[0, 0], offset=[0])
     dh = DH(a=[0, 1], d=[0, 0], alpha=[0, 0])
     np.testing.assert_array_equal(dh.offset, [0, 0])
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):
         dh.a = np.zeros(2)  # type: ignore[misc]
     with pytest.raises(ValueError):
         dh.a[0] = 3.0

@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 
 from vsgen.runtime.io import plots
-from vsgen.runtime.io.plots import (MAX_POINTS, compare_figure, image_plane_axes, rms_pixel_error,
-                                 write_figures)
+from vsgen.runtime.io.plots import (
+    MAX_POINTS,
+    compare_figure,
+    image_plane_axes,
+    rms_pixel_error,
+    write_figures,
+)
 
 N = 4
 W, H = 640.0, 480.0

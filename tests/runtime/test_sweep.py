@@ -20,8 +20,7 @@ from vsgen.studies import sweep_run  # noqa: E402
 from vsgen.studies.sweep import sweep_main  # noqa: E402
 from vsgen.studies.sweep_figures import FIGURES, wilson  # noqa: E402
 from vsgen.studies.sweep_run import Journal, run_one  # noqa: E402
-from vsgen.studies.sweep_spec import (SweepError, build_campaign, load_sweep_file,  # noqa: E402
-                                      parse_dist, row_seed)
+from vsgen.studies.sweep_spec import SweepError, build_campaign, load_sweep_file, parse_dist, row_seed  # noqa: E402
 
 BASE = ["S1", "--T", "0.3", "--seed", "1", "--no-progress"]
 RESULT_COLS = ("run", "seed", "status", "t_1px", "rms_final", "pred_rms_final", "max_abs_u",
@@ -94,7 +93,7 @@ def test_same_campaign_on_a_loopback_cluster(cluster, local_run, tmp_path):
     assert rc == 0
     a, b = rows(local_run), rows(out)
     assert [r["run"] for r in b] == [str(i) for i in range(6)]
-    for ra, rb in zip(a, b):
+    for ra, rb in zip(a, b, strict=False):
         assert ra["seed"] == rb["seed"] and ra["status"] == rb["status"]
         assert float(ra["rms_final"]) == pytest.approx(float(rb["rms_final"]), rel=1e-12)
     assert json.loads((out / "summary.json").read_text())["scheduler"] == cluster.scheduler_address

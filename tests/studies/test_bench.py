@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.e2e
-
 from vsgen.studies import bench
+
+pytestmark = pytest.mark.e2e
 
 REQUIRED = [
     "derive_s", "verify_s", "compile_s", "compile_default_s",

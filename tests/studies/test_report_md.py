@@ -1,5 +1,6 @@
 """The Theorem 1 text judges limit claims by what a finite run can show."""
 import numpy as np
+
 from vsgen.studies.report_md import adaptation_section, theorem_section
 
 

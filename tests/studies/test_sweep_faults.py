@@ -12,9 +12,9 @@ import sys
 import time
 from pathlib import Path
 
+import faulty_tasks
 import pytest
 
-import faulty_tasks
 from vsgen.studies import sweep_exec
 from vsgen.studies.sweep import run_campaign, sweep_main
 from vsgen.studies.sweep_run import run_one

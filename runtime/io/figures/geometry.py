@@ -19,8 +19,15 @@ import numpy as np
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 (registers the 3-D projection)
 
-from vsgen.runtime.io.figures.base import (colours, decimate_indices, events, log_y, new_figure,
-                                           time_axes, titled)
+from vsgen.runtime.io.figures.base import (
+    colours,
+    decimate_indices,
+    events,
+    log_y,
+    new_figure,
+    time_axes,
+    titled,
+)
 from vsgen.runtime.model.camera import camera_frame
 from vsgen.runtime.model.kinematics import fkine, fkine_all, jacob0
 
@@ -49,7 +56,7 @@ def camera_twist(scenario: Any, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarra
     Fixed camera: the end effector's v and ω rotated by R_c (the camera itself is still)."""
     Rc, pc = np.asarray(scenario.R_c, float), np.asarray(scenario.p_c, float).reshape(3)
     vs, ws = [], []
-    for qk, uk in zip(q, u):
+    for qk, uk in zip(q, u, strict=False):
         R_r, _ = fkine(qk, scenario.dh)
         tw = jacob0(qk, scenario.dh) @ uk
         v, w = tw[:3], tw[3:]
@@ -127,7 +134,7 @@ def camera_path_figure(d: Mapping[str, Any], info: Mapping[str, Any],
                    ("target points at start" if k == 0 else "target points at end"))
     ax.plot(*path.T, color="C4", lw=1.8,
             label="camera path" if in_hand else "end-effector path")
-    for k, (arm, style, lab) in enumerate(zip(arms, ("--", "-"), ("start", "end"))):
+    for k, (arm, style, lab) in enumerate(zip(arms, ("--", "-"), ("start", "end"), strict=False)):
         ax.plot(*arm.T, color="0.35" if k == 0 else "k", ls=style, lw=2.0, marker="o", ms=3,
                 label=f"arm at {lab} (joint origins)")
     allp = np.vstack([path, *arms, *[P.T for P in pts], centres])

@@ -15,8 +15,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon, Rectangle
 
-from vsgen.runtime.io.figures.base import (colours, events, log_y, new_figure, thresholds,
-                                           time_axes, titled)
+from vsgen.runtime.io.figures.base import colours, events, log_y, new_figure, thresholds, time_axes, titled
 from vsgen.runtime.sim.metrics import rms_per_point
 
 __all__ = ["image_figure", "image_plane", "errors_figure", "feature_errors_figure", "depths_figure",
