@@ -11,6 +11,7 @@ import symengine as se
 
 from .layout import symbol_inputs
 from .model import Model
+from .symbols import NU
 from . import robot
 
 
@@ -73,10 +74,10 @@ class Translator:
 class Inputs:
     """The CasADi input symbols shared by all functions of one configuration."""
 
-    def __init__(self, m: Model):
+    def __init__(self, m: Model, n_joints: int):
         n, p = m.n_points, m.p
         self.R_r, self.x_r = ca.SX.sym("R_r", 3, 3), ca.SX.sym("x_r", 3)
-        self.J_r, self.u = ca.SX.sym("J_r", 6, 6), ca.SX.sym("u", 6)
+        self.J_r, self.u = ca.SX.sym("J_r", 6, n_joints), ca.SX.sym("u", n_joints)
         self.p, self.p_d, self.p_hat = (ca.SX.sym(s, 2 * n) for s in ("p", "p_d", "p_hat"))
         self.Theta, self.Theta_hat = ca.SX.sym("Theta", p), ca.SX.sym("Theta_hat", p)
         self.k = ca.SX.sym("k")
@@ -93,12 +94,13 @@ class Inputs:
                 if inputs[inp] is not None}
 
 
-def build(m: Model) -> dict[str, ca.Function]:
-    """All CasADi functions of one configuration (dense outputs), plus the sparse core."""
-    I = Inputs(m)
+def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
+    """All CasADi functions of one configuration for an ``n_joints`` arm (J_r 6×n, u n; dense
+    outputs), plus the sparse core."""
+    I = Inputs(m, n_joints)
     n, p = m.n_points, m.p
     nu = ca.mtimes(I.J_r, I.u)
-    zero_nu = ca.SX.zeros(6)
+    zero_nu = ca.SX.zeros(NU)
     theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
 
     def tr(nu_expr, theta=None) -> Translator:
@@ -134,7 +136,7 @@ def build(m: Model) -> dict[str, ca.Function]:
                                   [ca.densify(W3), ca.densify(Wbar)],
                                   ["R_r", "x_r", "J_r", "u", "p", "p_d", "p_hat"], ["W3", "Wbar"])
 
-    Pi_nu = tr(zero_nu, I.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, 6)
+    Pi_nu = tr(zero_nu, I.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, NU)
     Pi = ca.mtimes(Pi_nu, I.J_r)
     f["Pi"] = ca.Function("Pi", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta], [ca.densify(Pi)],
                           ["R_r", "x_r", "J_r", "p", "p_d", "Theta"], ["Pi"])
@@ -162,11 +164,11 @@ def build(m: Model) -> dict[str, ca.Function]:
 def interaction(m: Model, I: Inputs, tr) -> ca.SX:
     """L(Θ) with ṗ = L u (eqs. 8, 18): rows of Model.interaction_nu divided by the depths."""
     G, depths = m.interaction_nu(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
-    T = tr(ca.SX.zeros(6), I.Theta)
-    Lnu = T.matrix(G, 2 * m.n_points, 6)
+    T = tr(ca.SX.zeros(NU), I.Theta)
+    Lnu = T.matrix(G, 2 * m.n_points, NU)
     zz = T.matrix(depths, 2 * m.n_points, 1)
-    return ca.mtimes(Lnu / ca.repmat(zz, 1, 6), I.J_r)
+    return ca.mtimes(Lnu / ca.repmat(zz, 1, NU), I.J_r)
 
 
-def robot_functions() -> dict[str, ca.Function]:
-    return robot.functions()
+def robot_functions(n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
+    return robot.functions(n_joints)

@@ -13,6 +13,8 @@ def verify_main(argv: list[str]) -> int:
                                  description="Prove and check every identity of the paper for both configurations.")
     ap.add_argument("--json", action="store_true", help="print the results as a JSON list")
     ap.add_argument("--points", type=int, default=4, help="number of feature points (>= 4)")
+    ap.add_argument("--joints", type=int, default=6,
+                    help="joints of the arm of the finite-difference check (>= 1)")
     ap.add_argument("--configuration", choices=["camera_in_hand", "fixed_camera"], action="append",
                     help="restrict to one configuration (repeatable)")
     ap.add_argument("--states", type=int, default=50, help="random states per numeric check (>= 50)")
@@ -21,10 +23,13 @@ def verify_main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     if args.states < 1:
         ap.error("--states must be >= 1")
+    if args.joints < 1:
+        ap.error("--joints must be >= 1")
     from . import verify
     try:
         results, seconds = verify.run(args.configuration, n_points=args.points,
-                                      n_states=args.states, engine=args.engine)
+                                      n_states=args.states, engine=args.engine,
+                                      n_joints=args.joints)
     except DerivationError as exc:
         print(f"vsgen verify: derivation failed: {exc}", file=sys.stderr)
         return 2
@@ -34,7 +39,7 @@ def verify_main(argv: list[str]) -> int:
     else:
         print(verify.format_table(results))
         print(f"\n{len(results) - len(failed)} passed, {len(failed)} failed "
-              f"({seconds:.1f} s, {args.points} points)")
+              f"({seconds:.1f} s, {args.points} points, {args.joints} joints)")
     for r in failed:
         print(f"vsgen verify: FAILED {r.identity} {r.equation} [{r.configuration}, {r.method}]: "
               f"residual {r.residual:.3g}, expected {r.expected}", file=sys.stderr)

@@ -4,7 +4,7 @@
    (name, size expression) entries. `emit` turns them into the header's ``#define`` offsets,
    the kernel's private accessors and the manifest's ``kernel.layout``; the C backend packs
    and unpacks by name from that manifest entry. The sizes are expressions in the kernel's
-   size symbols (P, N, NR, PP, NS, W3_NNZ, WB_NNZ, ZD_NNZ, CASADI_W).
+   size symbols (P, N, NR, NJ, PP, NS, W3_NNZ, WB_NNZ, ZD_NNZ, CASADI_W; NJ the joints).
 2. The symbol → input table: which entry of which function input each symbol of
    derive/symbols.py names. The CasADi builder, the numpy printer, the sampler and the tests
    all read it from here.
@@ -19,15 +19,15 @@ Entry = tuple[str, str]
 
 PARAMS: tuple[Entry, ...] = (
     ("A_bar", "6"), ("R_c", "9"), ("p_c", "3"), ("x_p", "3 * N"),
-    ("dh_a", "6"), ("dh_d", "6"), ("dh_alpha", "6"), ("dh_offset", "6"),
+    ("pre", "16 * NJ"), ("post", "16 * NJ"), ("offset", "NJ"),   # the chain, column-major 4×4s
     ("p_d", "NR"), ("k", "1"), ("alpha", "1"), ("epsilon", "1"), ("u_max", "1"), ("adapt", "1"),
     ("Theta", "P"),
 )
-STATE: tuple[Entry, ...] = (("q", "6"), ("theta_hat", "P"), ("Gamma", "P * P"), ("s", "1"))
+STATE: tuple[Entry, ...] = (("q", "NJ"), ("theta_hat", "P"), ("Gamma", "P * P"), ("s", "1"))
 # the state without Gamma: the RK4 stage vectors and the rows of sim_run's small log
-SMALL: tuple[Entry, ...] = (("q", "6"), ("theta_hat", "P"), ("s", "1"))
+SMALL: tuple[Entry, ...] = (("q", "NJ"), ("theta_hat", "P"), ("s", "1"))
 INFO: tuple[Entry, ...] = (
-    ("u", "6"), ("p", "NR"), ("z", "N"), ("p_hat", "NR"), ("z_hat", "N"), ("scale", "1"),
+    ("u", "NJ"), ("p", "NR"), ("z", "N"), ("p_hat", "NR"), ("z_hat", "N"), ("scale", "1"),
     ("projections", "1"),
 )
 WORK: tuple[Entry, ...] = (
@@ -43,8 +43,8 @@ WORK: tuple[Entry, ...] = (
     ("W3_nz", "W3_NNZ"),                 # the nonzeros of W3, Wbar and Zd
     ("Wbar_nz", "WB_NNZ"),
     ("Zd_nz", "ZD_NNZ"),
-    ("R_r", "9"), ("x_r", "3"), ("J_r", "36"),   # the robot's pose and Jacobian at a stage
-    ("p", "NR"), ("z", "N"), ("u", "6"),         # pixels, depths, control at a stage
+    ("R_r", "9"), ("x_r", "3"), ("J_r", "6 * NJ"),   # the robot's pose and Jacobian at a stage
+    ("p", "NR"), ("z", "N"), ("u", "NJ"),        # pixels, depths, control at a stage
     ("e", "NR"), ("p_tilde", "NR"),              # p - p_d and p - p_hat
     ("casadi", "CASADI_W"),              # CasADi's own work
     ("k1", "NS"), ("k2", "NS"), ("k3", "NS"), ("k4", "NS"),  # the RK4 stages
@@ -109,7 +109,7 @@ def symbol_inputs(n_points: int, p: int) -> dict[str, tuple[str, tuple[int, ...]
             t[f"{c}_{i + 1}"] = ("p", (2 * i + a,))
             t[f"{c}d_{i + 1}"] = ("p_d", (2 * i + a,))
             t[f"{c}h_{i + 1}"] = ("p_hat", (2 * i + a,))
-    for m in range(6):
+    for m in range(6):  # the twist ν = [v; ω]
         t[f"nu{m + 1}"] = ("nu", (m,))
     for j in range(p):
         t[f"thh{j}"] = ("Theta", (j,))

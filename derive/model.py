@@ -13,7 +13,7 @@ import symengine as se
 from .errors import DerivationError
 from .geometry import Configuration
 from .parameterization import Parameterization, parameterize, split_monomials
-from .symbols import Signals, Unknowns, expand_matrix, skew
+from .symbols import NU, Signals, Unknowns, expand_matrix, skew
 
 MIN_POINTS = 4
 
@@ -35,8 +35,8 @@ def time_derivative(expr: se.Basic, s: Signals) -> se.Basic:
 
 def jacobian_nu(vec: se.DenseMatrix, s: Signals) -> se.DenseMatrix:
     """The matrix G with vec = G ν (vec linear in ν)."""
-    return se.DenseMatrix(vec.rows, 6, [se.expand(se.diff(vec[r], s.nu[c]))
-                                        for r in range(vec.rows) for c in range(6)])
+    return se.DenseMatrix(vec.rows, NU, [se.expand(se.diff(vec[r], s.nu[c]))
+                                         for r in range(vec.rows) for c in range(NU)])
 
 
 @dataclass
@@ -92,7 +92,7 @@ class Model:
     def B1(self) -> se.DenseMatrix:
         """B1 of eq. (52), block i with Ā_ei (erratum 3): Zė = B1 J_r u (eq. 18)."""
         blocks = [self.A_e(i) * jacobian_nu(self.mbar_dot[i], self.s) for i in range(self.n_points)]
-        return expand_matrix(se.DenseMatrix([[b[r, c] for c in range(6)] for b in blocks for r in range(2)]))
+        return expand_matrix(se.DenseMatrix([[b[r, c] for c in range(NU)] for b in blocks for r in range(2)]))
 
     @cached_property
     def e(self) -> se.DenseMatrix:
@@ -210,7 +210,7 @@ class Model:
         return F
 
     def interaction_nu(self, theta: se.DenseMatrix) -> tuple[se.DenseMatrix, list[se.Basic]]:
-        """z_i ṗ_i = d/dt(W1Θ1i) − p_i d/dt(W2Θ2i) as a 2N×6 matrix in ν, and the depths per row."""
+        """z_i ṗ_i = d/dt(W1Θ1i) − p_i d/dt(W2Θ2i) as a 2N×NU matrix in ν, and the depths per row."""
         n_th = self.param.N * theta
         z_th = self.param.Zd * theta
         rates = [time_derivative(n_th[r], self.s) - self.s.p[r] * time_derivative(z_th[r // 2], self.s)

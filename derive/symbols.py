@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import symengine as se
 
+NU = 6
+"""Entries of the twist ν = J_r u = [v; ω] (any number of joints)."""
+
 
 def matrix(prefix: str, rows: int, cols: int) -> se.DenseMatrix:
     """A rows×cols matrix of symbols named ``{prefix}{row}{col}`` (1-based)."""
@@ -45,7 +48,7 @@ class Signals:
     def __init__(self, n_points: int):
         self.R_r = matrix("Rr", 3, 3)
         self.x_r = vector(["xr1", "xr2", "xr3"])
-        self.nu = vector([f"nu{k}" for k in range(1, 7)])
+        self.nu = vector([f"nu{k}" for k in range(1, NU + 1)])
         self.p = vector([f"{c}_{i}" for i in range(1, n_points + 1) for c in ("u", "v")])
         self.p_d = vector([f"{c}d_{i}" for i in range(1, n_points + 1) for c in ("u", "v")])
         self.p_hat = vector([f"{c}h_{i}" for i in range(1, n_points + 1) for c in ("u", "v")])

@@ -15,7 +15,7 @@ import symengine as se
 from .geometry import CONFIGURATIONS
 from .identities import Identity, identities
 from .model import Model
-from .robot import PUMA560, functions as robot_functions
+from .robot import N_JOINTS, PUMA560, dh_chain, functions as robot_functions, random_chain
 from .sampling import Evaluator, sample_state
 
 NUMERIC_TOL = 1e-10
@@ -232,19 +232,25 @@ def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndar
     return v
 
 
-def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1) -> CheckResult:
-    """Πu = W3Θ against a 5-point finite difference of Zė + ½Że along q̇ = u on a PUMA 560."""
+def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
+                            n_joints: int = N_JOINTS) -> CheckResult:
+    """Πu = W3Θ against a 5-point finite difference of Zė + ½Że along q̇ = u, through the
+    generated chain kinematics: a PUMA 560 for 6 joints, else a random chain of ``n_joints``."""
     ev = Evaluator(m)
     rng = np.random.default_rng(seed)
-    f = robot_functions()
-    dh = [PUMA560[k] for k in ("a", "d", "alpha", "offset")]
+    f = robot_functions(n_joints)
+    if n_joints == 6:
+        arm, what = dh_chain(**PUMA560), "PUMA 560"
+    else:
+        arm, what = random_chain(n_joints, np.random.default_rng(seed + 1)), f"random {n_joints}-joint chain"
+    dh = [arm[k] for k in ("pre", "post", "offset")]
     n = m.n_points
     W3 = se.DenseMatrix(m.W3)
     worst, done = 0.0, 0
     while done < n_configs:
         st = sample_state(m, ev, rng)
         phys, p_d = st["phys"], st["p_d"]
-        q0, u = rng.uniform(-np.pi, np.pi, 6), rng.normal(size=6)
+        q0, u = rng.uniform(-np.pi, np.pi, n_joints), rng.normal(size=n_joints)
 
         def pixels(t: float):
             R, x = f["fkine"](q0 + t * u, *dh)
@@ -270,18 +276,20 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1) -> Che
         rhs = ev(W3, s0).reshape(2 * n, m.p) @ s0["theta"]
         worst = max(worst, relative_residual(lhs, rhs))
     return CheckResult("Π u = W3 Θ against finite differences of Zė + ½Że along q̇ = u",
-                       "(20), (21)", m.config.name, f"finite difference, PUMA 560, {n_configs} configurations",
+                       "(20), (21)", m.config.name, f"finite difference, {what}, {n_configs} configurations",
                        worst, worst <= FD_TOL, "holds")
 
 
-def run(configurations=None, n_points: int = 4, n_states: int = 50, engine: str = "symengine"):
-    """All checks for the named configurations; returns (results, seconds)."""
+def run(configurations=None, n_points: int = 4, n_states: int = 50, engine: str = "symengine",
+        n_joints: int = N_JOINTS):
+    """All checks for the named configurations (the finite-difference one on an ``n_joints``
+    arm); returns (results, seconds)."""
     t0 = time.perf_counter()
     results: list[CheckResult] = []
     for name in configurations or list(CONFIGURATIONS):
         m = Model(CONFIGURATIONS[name], n_points)
         results += check_model(m, n_states=n_states, engine=engine)
-        results.append(finite_difference_check(m))
+        results.append(finite_difference_check(m, n_joints=n_joints))
     return results, time.perf_counter() - t0
 
 

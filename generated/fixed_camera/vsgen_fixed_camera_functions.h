@@ -194,7 +194,7 @@ const casadi_int* vsgen_fixed_camera_fkine_sparsity_in(casadi_int i);
 const casadi_int* vsgen_fixed_camera_fkine_sparsity_out(casadi_int i);
 int vsgen_fixed_camera_fkine_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vsgen_fixed_camera_fkine_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vsgen_fixed_camera_fkine_SZ_ARG 5
+#define vsgen_fixed_camera_fkine_SZ_ARG 4
 #define vsgen_fixed_camera_fkine_SZ_RES 2
 #define vsgen_fixed_camera_fkine_SZ_IW 0
 #define vsgen_fixed_camera_fkine_SZ_W 0
@@ -212,7 +212,7 @@ const casadi_int* vsgen_fixed_camera_jacob0_sparsity_in(casadi_int i);
 const casadi_int* vsgen_fixed_camera_jacob0_sparsity_out(casadi_int i);
 int vsgen_fixed_camera_jacob0_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vsgen_fixed_camera_jacob0_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vsgen_fixed_camera_jacob0_SZ_ARG 5
+#define vsgen_fixed_camera_jacob0_SZ_ARG 4
 #define vsgen_fixed_camera_jacob0_SZ_RES 1
 #define vsgen_fixed_camera_jacob0_SZ_IW 0
 #define vsgen_fixed_camera_jacob0_SZ_W 0

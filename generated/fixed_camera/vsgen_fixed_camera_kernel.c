@@ -10,6 +10,7 @@
 #define P 120
 #define NR 8
 #define NPTS 4
+#define NJ 6                                 /* joints */
 #define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
 
 /* The blocks' layouts (offsets in doubles), written by vsgen derive from its layout table:
@@ -19,18 +20,17 @@
 #define PAR_R_C 6  /* 9 */
 #define PAR_P_C 15  /* 3 */
 #define PAR_X_P 18  /* 12 */
-#define PAR_DH_A 30  /* 6 */
-#define PAR_DH_D 36  /* 6 */
-#define PAR_DH_ALPHA 42  /* 6 */
-#define PAR_DH_OFFSET 48  /* 6 */
-#define PAR_P_D 54  /* 8 */
-#define PAR_K 62  /* 1 */
-#define PAR_ALPHA 63  /* 1 */
-#define PAR_EPSILON 64  /* 1 */
-#define PAR_U_MAX 65  /* 1 */
-#define PAR_ADAPT 66  /* 1 */
-#define PAR_THETA 67  /* 120 */
-#define PAR_SIZE 187
+#define PAR_PRE 30  /* 96 */
+#define PAR_POST 126  /* 96 */
+#define PAR_OFFSET 222  /* 6 */
+#define PAR_P_D 228  /* 8 */
+#define PAR_K 236  /* 1 */
+#define PAR_ALPHA 237  /* 1 */
+#define PAR_EPSILON 238  /* 1 */
+#define PAR_U_MAX 239  /* 1 */
+#define PAR_ADAPT 240  /* 1 */
+#define PAR_THETA 241  /* 120 */
+#define PAR_SIZE 361
 #define ST_Q 0  /* 6 */
 #define ST_THETA_HAT 6  /* 120 */
 #define ST_GAMMA 126  /* 14400 */
@@ -97,13 +97,13 @@ const char* vsgen_fixed_camera_layout_hash(void) { return vsgen_fixed_camera_LAY
 
 /* the small state (q, theta_hat, s) from the full state and back, entry by name */
 static void gather_small(double* xs, const double* x) {
-  memcpy(xs + SM_Q, x + ST_Q, sizeof(double) * 6);
+  memcpy(xs + SM_Q, x + ST_Q, sizeof(double) * NJ);
   memcpy(xs + SM_THETA_HAT, x + ST_THETA_HAT, sizeof(double) * P);
   xs[SM_S] = x[ST_S];
 }
 
 static void scatter_small(double* x, const double* xs) {
-  memcpy(x + ST_Q, xs + SM_Q, sizeof(double) * 6);
+  memcpy(x + ST_Q, xs + SM_Q, sizeof(double) * NJ);
   memcpy(x + ST_THETA_HAT, xs + SM_THETA_HAT, sizeof(double) * P);
   x[ST_S] = xs[SM_S];
 }
@@ -318,10 +318,10 @@ static int run_core(const double* R_r, const double* x_r, const double* J_r, con
   res[3] = work + W_W3_NZ; res[4] = work + W_WBAR_NZ; res[5] = work + W_ZD_NZ;
   *scale = 1.0;
   if (vsgen_fixed_camera_core(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_CORE;
-  for (i = 0; i < 6; ++i) umax = fabs(u[i]) > umax ? fabs(u[i]) : umax;
+  for (i = 0; i < NJ; ++i) umax = fabs(u[i]) > umax ? fabs(u[i]) : umax;
   if (u_max > 0.0 && umax > u_max) {
     *scale = u_max / umax;                        /* W3 is linear in u: rescale it too */
-    for (i = 0; i < 6; ++i) u[i] *= *scale;
+    for (i = 0; i < NJ; ++i) u[i] *= *scale;
     for (i = 0; i < 192; ++i) work[W_W3_NZ + i] *= *scale;
   }
   return 0;
@@ -395,8 +395,8 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   double* res[6];
   double scale;
   int r, status, n_proj = 0;
-  arg[0] = q; arg[1] = params + PAR_DH_A; arg[2] = params + PAR_DH_D;
-  arg[3] = params + PAR_DH_ALPHA; arg[4] = params + PAR_DH_OFFSET;
+  arg[0] = q; arg[1] = params + PAR_PRE; arg[2] = params + PAR_POST;
+  arg[3] = params + PAR_OFFSET;
   res[0] = R_r; res[1] = x_r;
   if (vsgen_fixed_camera_fkine(arg, res, iwork, work + W_CASADI, 0) != 0) return vsgen_fixed_camera_ERR_FKINE;
   res[0] = J_r;
@@ -408,7 +408,7 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   status = run_core(R_r, x_r, J_r, p, p_d, theta_hat, k, u_max, u, p_hat, z_hat, &scale,
                     work, iwork);
   if (status != 0) return status;
-  for (r = 0; r < 6; ++r) ds[SM_Q + r] = u[r];
+  for (r = 0; r < NJ; ++r) ds[SM_Q + r] = u[r];
   if (adapt) {
     const double* W3_nz = work + W_W3_NZ;
     const double* Wbar_nz = work + W_WBAR_NZ;
@@ -437,7 +437,7 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
     ds[SM_S] = 0.0;
     memset(Y, 0, sizeof(double) * NR * PP);
   }
-  memcpy(info + INFO_U, u, sizeof(double) * 6);
+  memcpy(info + INFO_U, u, sizeof(double) * NJ);
   memcpy(info + INFO_P, p, sizeof(double) * NR);
   memcpy(info + INFO_Z, z, sizeof(double) * NPTS);
   info[INFO_SCALE] = scale;

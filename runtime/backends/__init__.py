@@ -6,6 +6,9 @@ files, no compiler) or ``"numpy"`` (the generated plain-numpy module).
 """
 from __future__ import annotations
 
+import os
+from typing import Any
+
 from vsgen.runtime.backends.base import Backend, BackendError, ClosedLoopState
 from vsgen.runtime.backends.manifest import Manifest, load_manifest
 
@@ -13,15 +16,22 @@ BACKENDS = ("c", "casadi", "numpy")
 
 
 def load_backend(configuration: str, backend: str = "c", *, allow_modified: bool = False,
-                 manifest: Manifest | None = None, **options) -> Backend:
+                 manifest: Manifest | None = None, n_points: int | None = None,
+                 n_joints: int | None = None, generated: str | os.PathLike[str] | None = None,
+                 **options: Any) -> Backend:
     """The functions of ``configuration`` on the chosen backend.
 
+    The code is ``manifest``'s, else that of the tree for ``n_points`` points and ``n_joints``
+    joints (None: the package's): the folder ``generated`` (which must match), the package's
+    generated/, or the user cache, derived there once by a subprocess when missing.
     Every generated file of the configuration is first checked against the sha256 sums in
     manifest.json: a modified one raises ProvenanceError (exit code 2) naming it, unless
     ``allow_modified`` (then ``backend.provenance()["modified_files"]`` lists it)."""
     if backend not in BACKENDS:
         raise BackendError(f"backend '{backend}' is not known; allowed: {', '.join(BACKENDS)}")
-    manifest = manifest or load_manifest()
+    if manifest is None:
+        from vsgen.runtime.backends.locate import find_manifest  # noqa: PLC0415
+        manifest = find_manifest(n_points, n_joints, generated)
     if configuration not in manifest.configurations:
         raise BackendError(f"configuration '{configuration}' is not in the generated manifest; "
                            f"allowed: {', '.join(sorted(manifest.configurations))}")
@@ -31,7 +41,8 @@ def load_backend(configuration: str, backend: str = "c", *, allow_modified: bool
     return be
 
 
-def _construct(manifest: Manifest, configuration: str, backend: str, options: dict) -> Backend:
+def _construct(manifest: Manifest, configuration: str, backend: str,
+               options: dict[str, Any]) -> Backend:
     if backend == "c":
         from vsgen.runtime.backends.c_backend import CBackend
         return CBackend(manifest, configuration, **options)

@@ -1,7 +1,8 @@
 """The backend interface: the generated functions with checked inputs, natural numpy shapes.
 
-Inputs are named as in the manifest (``R_r`` 3×3, ``x_r`` 3, ``J_r`` 6×6 base-frame rows
-[v; ω], ``p`` 2N stacked [u1, v1, ...], ``x_p`` 3×N, ...). A wrong name or shape raises
+Inputs are named as in the manifest (``R_r`` 3×3, ``x_r`` 3, ``J_r`` 6×n base-frame rows
+[v; ω] for the tree's n joints, ``p`` 2N stacked [u1, v1, ...], ``x_p`` 3×N, ...). The arm of
+``fkine``, ``jacob0`` and ``closed_loop`` is a runtime ``DH`` table or ``Chain``. A wrong name or shape raises
 BackendError naming the function, the input and the expected shape.
 """
 from __future__ import annotations
@@ -14,30 +15,52 @@ from typing import Any, Callable
 import numpy as np
 
 from vsgen.errors import BackendError
+from vsgen.runtime.model.kinematics import DH, Chain, chain_of
+
+Arm = DH | Chain
 
 
+def chain_inputs(arm: Arm, n_joints: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The generated kinematics' inputs of an arm: pre and post (16n, column-major 4×4 blocks)
+    and the joint offsets; BackendError if the arm has not ``n_joints`` joints."""
+    if not isinstance(arm, (DH, Chain)):
+        raise BackendError(f"the arm must be a DH table or a Chain "
+                           f"(vsgen.runtime.model.kinematics), got {type(arm).__name__}")
+    chain = chain_of(arm) if isinstance(arm, DH) else arm
+    if chain.n != n_joints:
+        raise BackendError(f"the arm has {chain.n} joints, the generated code is for {n_joints} "
+                           f"(derive it with `vsgen derive --joints {chain.n}`)")
+    def flat(T: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(np.transpose(np.asarray(T, float), (0, 2, 1))).reshape(-1)
+    return flat(chain.pre), flat(chain.post), np.asarray(chain.offset, float).reshape(-1)
 
 
 @dataclass
 class ClosedLoopState:
     """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ (column-major), s], with
-    s = Θ̃ᵀΓ⁻¹Θ̃ the parameter part of the Lyapunov function (NaN when the true Θ is unknown)."""
+    s = Θ̃ᵀΓ⁻¹Θ̃ the parameter part of the Lyapunov function (NaN when the true Θ is unknown).
+    The number of joints follows from the sizes: len(x) = n + p + p² + 1."""
 
     x: np.ndarray
     p: int
 
     @property
+    def n_joints(self) -> int:
+        return int(self.x.size) - self.p - self.p * self.p - 1
+
+    @property
     def q(self) -> np.ndarray:
-        return self.x[:6]
+        return self.x[:self.n_joints]
 
     @property
     def theta_hat(self) -> np.ndarray:
-        return self.x[6:6 + self.p]
+        n = self.n_joints
+        return self.x[n:n + self.p]
 
     @property
     def Gamma(self) -> np.ndarray:
-        p = self.p
-        return self.x[6 + p:6 + p + p * p].reshape(p, p, order="F")
+        p, n = self.p, self.n_joints
+        return self.x[n + p:n + p + p * p].reshape(p, p, order="F")
 
     @property
     def s(self) -> float:
@@ -117,6 +140,7 @@ class Backend:
         self.layout = manifest.layout(configuration)
         self.p = self.spec["sizes"]["p"]
         self.n_points = self.spec["sizes"]["N"]
+        self.n_joints = manifest.n_joints
         self.modified_files: list[str] = []     # set by load_backend(..., allow_modified=True)
 
     def _build_info(self) -> dict[str, Any]:
@@ -190,15 +214,23 @@ class Backend:
     def depth_regressor(self, R_r, x_r) -> np.ndarray:
         return self.call("depth_regressor", R_r, x_r)[0]
 
-    def fkine(self, q, dh):
-        return self._robot("fkine")(np.asarray(q, float), dh)
+    def _joints(self, q) -> np.ndarray:
+        return as_input("fkine", "q", q, (self.n_joints,))
 
-    def jacob0(self, q, dh) -> np.ndarray:
-        return self._robot("jacob0")(np.asarray(q, float), dh)[0]
+    def fkine(self, q, arm: Arm):
+        """(R_r, x_r) of the arm (a DH table or a Chain) at q, by the generated kinematics."""
+        chain = chain_inputs(arm, self.n_joints)
+        return self._robot("fkine")(self._joints(q), *chain)
 
-    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
-                    theta=None):
+    def jacob0(self, q, arm: Arm) -> np.ndarray:
+        """The 6×n base-frame geometric Jacobian, rows [v; ω], by the generated kinematics."""
+        chain = chain_inputs(arm, self.n_joints)
+        return self._robot("jacob0")(self._joints(q), *chain)[0]
+
+    def closed_loop(self, A_bar, R_c, p_c, x_p, arm: Arm, p_d, k, alpha, epsilon, u_max,
+                    adapt=True, theta=None):
         """The closed loop; ``theta`` (the true Θ) enables s = Θ̃ᵀΓ⁻¹Θ̃ for V."""
         from vsgen.runtime.backends.closed_loop import PythonClosedLoop
-        return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
-                                theta)
+        chain_inputs(arm, self.n_joints)
+        return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max,
+                                adapt, theta)

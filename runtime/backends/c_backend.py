@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from vsgen.runtime.backends.base import Backend, BackendError, ClosedLoopState
+from vsgen.runtime.backends.base import Arm, Backend, BackendError, ClosedLoopState, chain_inputs
 from vsgen.runtime.backends.compile import build
 
 DP = ct.POINTER(ct.c_double)
@@ -66,8 +66,9 @@ class CBackend(Backend):
             outs = [o["nnz"] for o in sig["outputs"]]
             self._fns[fn] = _CFunction(self.lib, f"{prefix}_{fn}", ins, outs)
             self._check_sizes(fn, prefix)
-        self._robot_fns = {n: _CFunction(self.lib, f"{prefix}_{n}", [6] * 5, o)
-                           for n, o in (("fkine", [9, 3]), ("jacob0", [36]))}
+        nj = self.n_joints
+        self._robot_fns = {n: _CFunction(self.lib, f"{prefix}_{n}", [nj, 16 * nj, 16 * nj, nj], o)
+                           for n, o in (("fkine", [9, 3]), ("jacob0", [6 * nj]))}
         self.prefix = prefix
 
     def _build_info(self) -> dict:
@@ -95,16 +96,16 @@ class CBackend(Backend):
     def _robot(self, fn: str):
         f = self._robot_fns[fn]
 
-        def run(q, dh):
-            res = f(q, dh.a, dh.d, dh.alpha, dh.offset)
+        def run(q, pre, post, offset):
+            res = f(q, pre, post, offset)
             if fn == "fkine":
                 return res[0].reshape(3, 3, order="F"), res[1]
-            return (res[0].reshape(6, 6, order="F"),)
+            return (res[0].reshape(6, -1, order="F"),)
         return run
 
-    def closed_loop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
-                    theta=None):
-        return CClosedLoop(self, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
+    def closed_loop(self, A_bar, R_c, p_c, x_p, arm: Arm, p_d, k, alpha, epsilon, u_max,
+                    adapt=True, theta=None):
+        return CClosedLoop(self, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max, adapt,
                            theta)
 
 
@@ -169,8 +170,8 @@ def _check_layout_hash(be: CBackend, kern: dict) -> None:
 class CClosedLoop:
     """The whole RK4/Euler step in the generated kernel: one C call per step."""
 
-    def __init__(self, be: CBackend, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt,
-                 theta=None):
+    def __init__(self, be: CBackend, A_bar, R_c, p_c, x_p, arm: Arm, p_d, k, alpha, epsilon, u_max,
+                 adapt, theta=None):
         kern = be.spec["kernel"]
         self.p, self.n = be.p, be.n_points
         self.errors = kern["errors"]
@@ -187,9 +188,9 @@ class CClosedLoop:
         self.work = np.zeros(size)
         self.iwork = np.zeros(getattr(lib, f"{pre}_iwork_size")(), dtype=np.int64)
         self.layout = lay = KernelLayout(kern)
+        chain = dict(zip(("pre", "post", "offset"), chain_inputs(arm, be.n_joints)))
         self.params = lay.pack("params", {
-            "A_bar": A_bar, "R_c": R_c, "p_c": p_c, "x_p": x_p, "dh_a": dh.a, "dh_d": dh.d,
-            "dh_alpha": dh.alpha, "dh_offset": dh.offset, "p_d": p_d, "k": k, "alpha": alpha,
+            "A_bar": A_bar, "R_c": R_c, "p_c": p_c, "x_p": x_p, **chain, "p_d": p_d, "k": k, "alpha": alpha,
             "epsilon": epsilon, "u_max": u_max, "adapt": 1.0 if adapt else 0.0,
             "Theta": np.zeros(be.p) if theta is None else theta})
         self.theta = None if theta is None else np.asarray(theta, float)

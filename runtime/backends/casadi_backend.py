@@ -40,8 +40,8 @@ class CasadiBackend(Backend):
     def _robot(self, fn: str):
         f = self._robot_fns[fn]
 
-        def run(q, dh):
-            out = f.call([ca.DM(q), ca.DM(dh.a), ca.DM(dh.d), ca.DM(dh.alpha), ca.DM(dh.offset)])
+        def run(q, pre, post, offset):
+            out = f.call([ca.DM(q), ca.DM(pre), ca.DM(post), ca.DM(offset)])
             arrs = [np.array(o.full()) for o in out]
             return tuple(a.ravel() if a.shape[1] == 1 else a for a in arrs)
         return run

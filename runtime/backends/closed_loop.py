@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsgen.runtime.backends.base import BackendError, ClosedLoopState, run_by_steps
+from vsgen.runtime.backends.base import BackendError, ClosedLoopState, chain_inputs, run_by_steps
 
 METHODS = ("rk4", "euler")
 
@@ -48,12 +48,14 @@ def project(Gamma, Zd, z_hat, eps, theta_dot, scales=None) -> int:
 class PythonClosedLoop:
     """q̇ = u, u = −kΠ̂ᵀe (27) saturated, projected (44), (48), (49)."""
 
-    def __init__(self, be, A_bar, R_c, p_c, x_p, dh, p_d, k, alpha, epsilon, u_max, adapt=True,
+    def __init__(self, be, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max, adapt=True,
                  theta=None):
         self.be = be
         self.truth = (np.asarray(A_bar, float), np.asarray(R_c, float), np.asarray(p_c, float),
                       np.asarray(x_p, float))
-        self.dh, self.p_d = dh, np.asarray(p_d, float)
+        self.arm, self.p_d = arm, np.asarray(p_d, float)
+        self._chain = chain_inputs(arm, be.n_joints)      # converted once, not at every stage
+        self._fkine, self._jacob0 = be._robot("fkine"), be._robot("jacob0")
         self.k, self.alpha, self.eps, self.u_max = float(k), float(alpha), float(epsilon), float(u_max)
         self.adapt = bool(adapt)
         self.p = be.p
@@ -65,8 +67,9 @@ class PythonClosedLoop:
     def _rhs(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
         be, p = self.be, self.p
         st = ClosedLoopState(x, p)
-        R, xr = be.fkine(st.q, self.dh)
-        J = be.jacob0(st.q, self.dh)
+        q = np.array(st.q)
+        R, xr = self._fkine(q, *self._chain)
+        J = self._jacob0(q, *self._chain)[0]
         pix, z = be.pixels(*self.truth, R, xr)
         th = st.theta_hat
         u = be.control(R, xr, J, pix, self.p_d, th, self.k)
@@ -75,7 +78,8 @@ class PythonClosedLoop:
         scale = self.u_max / umax if self.u_max > 0 and umax > self.u_max else 1.0
         u = u * scale
         dx = np.zeros_like(x)
-        dx[:6] = u
+        n = st.n_joints
+        dx[:n] = u
         n_proj = 0
         if self.adapt:
             W3, Wbar = be.regressors(R, xr, J, u, pix, self.p_d, p_hat)
@@ -84,8 +88,8 @@ class PythonClosedLoop:
             Zd = be.depth_regressor(R, xr)
             scales = np.zeros(len(z_hat))
             n_proj = project(st.Gamma, Zd, z_hat, self.eps, td, scales)
-            dx[6:6 + p] = td
-            dx[6 + p:6 + p + p * p] = Gd.ravel(order="F")
+            dx[n:n + p] = td
+            dx[n + p:n + p + p * p] = Gd.ravel(order="F")
             if self.theta is not None:   # ds/dt, s = Θ̃ᵀΓ⁻¹Θ̃: 2|W̄Θ̃|² − 2Θ̃ᵀ(g − Σ scales_i a_i)
                 tt = self.theta - th
                 dx[-1] = 2.0 * np.sum((Wbar @ tt) ** 2) - 2.0 * tt @ (g - Zd.T @ scales)

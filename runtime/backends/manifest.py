@@ -47,6 +47,16 @@ class Manifest:
         return self.configurations[name]
 
     @property
+    def n_joints(self) -> int:
+        """The joints of the arm the tree's code is for (J_r 6×n, u and q n entries)."""
+        return int(self.data["n_joints"])
+
+    @property
+    def n_points(self) -> int:
+        """The feature points the tree's code is for."""
+        return int(self.data["n_points"])
+
+    @property
     def sha256(self) -> str:
         """The sha256 of manifest.json itself."""
         return hashlib.sha256((self.root / "manifest.json").read_bytes()).hexdigest()
@@ -96,6 +106,10 @@ def load_manifest(root: Path | None = None) -> Manifest:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise BackendError(f"{path} is not valid JSON ({exc}); regenerate with `vsgen derive`") from None
+    for key in ("n_joints", "n_points"):
+        if not isinstance(data.get(key), int):
+            raise BackendError(f"{path} has no '{key}' (derived by an older vsgen): run "
+                               f"`vsgen derive` to regenerate {root}")
     for name, c in data.get("configurations", {}).items():
         for fn, spec in c["functions"].items():
             if not (root / name / spec["file"]).exists():

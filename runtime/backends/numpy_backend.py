@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib.util
 
+import numpy as np
 
 from vsgen.runtime.model import kinematics
 from vsgen.runtime.backends.base import Backend
@@ -40,6 +41,10 @@ class NumpyBackend(Backend):
         return getattr(m, fn)
 
     def _robot(self, fn: str):
+        def chain(pre, post, offset) -> kinematics.Chain:
+            def blocks(flat):
+                return np.transpose(flat.reshape(-1, 4, 4), (0, 2, 1))   # column-major 4×4s
+            return kinematics.Chain(pre=blocks(pre), post=blocks(post), offset=offset)
         if fn == "fkine":
-            return lambda q, dh: kinematics.fkine(q, dh)
-        return lambda q, dh: (kinematics.jacob0(q, dh),)
+            return lambda q, *arm: kinematics.fkine(q, chain(*arm))
+        return lambda q, *arm: (kinematics.jacob0(q, chain(*arm)),)

@@ -64,7 +64,8 @@ def _load_backend(s: Scenario, backend: Any) -> Any:
             raise ScenarioError("backend", f"must be one of {', '.join(map(repr, BACKENDS))}, "
                                            f"got {backend!r}")
         from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (lazy: compiled on demand)
-        be = load_backend(s.configuration, backend=backend)
+        be = load_backend(s.configuration, backend=backend, n_points=s.n_points,
+                          n_joints=len(s.q0))
     else:
         be = backend
     if getattr(be, "configuration", s.configuration) != s.configuration:
@@ -155,7 +156,8 @@ class Simulation:
 
     def log_size(self) -> LogSize:
         """How many rows and bytes the log of this run takes (see :func:`log_size`)."""
-        return log_size(self.n_steps, self.log_every, self.scenario.n_points, self.theta.size)
+        return log_size(self.n_steps, self.log_every, self.scenario.n_points, self.theta.size,
+                        len(self.scenario.q0))
 
     # ------------------------------------------------------------ run
     def run(self, progress: bool = False, stop_event: _StopEvent | None = None,
@@ -167,7 +169,7 @@ class Simulation:
         else:  # a second run starts from the pre-run state of the monitors
             self.monitor = copy.deepcopy(self._pre_run_monitor)
         s = self.scenario
-        log = TrajectoryLog(self.n_steps, self.log_every, s.n_points, self.theta.size)
+        log = TrajectoryLog(self.n_steps, self.log_every, s.n_points, self.theta.size, len(s.q0))
         stats = RunStats(self.dt, self.n_steps * self.dt)
         bar = None
         if progress:

@@ -14,10 +14,10 @@ TRAJECTORY_KEYS = ("t", "q", "u", "p", "e", "p_hat", "z", "z_hat", "theta_hat", 
                    "proj_active", "rms", "pred_rms")
 
 
-def _widths(n_points: int, n_params: int) -> dict[str, int]:
+def _widths(n_points: int, n_params: int, n_joints: int) -> dict[str, int]:
     """Values per sample of every logged array (all 8-byte numbers)."""
     N = n_points
-    return {"t": 1, "q": 6, "u": 6, "p": 2 * N, "e": 2 * N, "p_hat": 2 * N, "z": N, "z_hat": N,
+    return {"t": 1, "q": n_joints, "u": n_joints, "p": 2 * N, "e": 2 * N, "p_hat": 2 * N, "z": N, "z_hat": N,
             "theta_hat": n_params, "V": 1, "scale": 1, "proj_active": 1, "rms": 1,
             "pred_rms": 1}
 
@@ -32,10 +32,10 @@ class LogSize:
     disk: int
 
 
-def log_size(n_steps: int, every: int, n_points: int, n_params: int) -> LogSize:
+def log_size(n_steps: int, every: int, n_points: int, n_params: int, n_joints: int = 6) -> LogSize:
     """The size of the log of ``n_steps`` steps keeping every ``every``-th sample (and the last)."""
     rows = n_steps // every + 2
-    per_row = 8 * sum(_widths(n_points, n_params).values())
+    per_row = 8 * sum(_widths(n_points, n_params, n_joints).values())
     # the arrays, plus the per-chunk work arrays and the npz writer's buffers (a small share)
     return LogSize(rows, per_row, memory=int(rows * per_row * 1.25) + (1 << 20),
                    disk=rows * per_row)
@@ -44,10 +44,11 @@ def log_size(n_steps: int, every: int, n_points: int, n_params: int) -> LogSize:
 class TrajectoryLog:
     """Rows kept: the samples whose index is a multiple of ``every``, plus the last one."""
 
-    def __init__(self, n_steps: int, every: int, n_points: int, n_params: int) -> None:
+    def __init__(self, n_steps: int, every: int, n_points: int, n_params: int,
+                 n_joints: int) -> None:
         self.every = every
         rows = n_steps // every + 2
-        w = _widths(n_points, n_params)
+        w = _widths(n_points, n_params, n_joints)
         self.arrays: dict[str, NDArray[Any]] = {
             k: np.zeros((rows, w[k]) if k in ("q", "u", "p", "e", "p_hat", "z", "z_hat",
                                                "theta_hat") else rows,

@@ -27,7 +27,7 @@ def test_blocks_are_contiguous_and_named_once():
     for name, entries in layout.BLOCKS.items():
         names = [n for n, _ in entries]
         assert len(set(names)) == len(names), name
-    sizes = {"P": 7, "N": 4, "NR": 8, "PP": 8, "NS": 14, "W3_NNZ": 3, "WB_NNZ": 5, "ZD_NNZ": 2,
+    sizes = {"P": 7, "N": 4, "NR": 8, "NJ": 6, "PP": 8, "NS": 14, "W3_NNZ": 3, "WB_NNZ": 5, "ZD_NNZ": 2,
              "CASADI_W": 11}
     for entries in layout.BLOCKS.values():
         block = layout.resolve(entries, sizes)
