@@ -78,6 +78,10 @@ def _parser() -> _Parser:
                    help="log every K-th sample (and the last); the monitors and the summary "
                         "still see every sample (default: 1)")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--generated", default=None, metavar="DIR",
+                   help="generated code from DIR (`vsgen derive --out DIR ...`); default: the "
+                        "package's for 4 points and 6 joints, else the user cache (derived "
+                        "there once when missing)")
     p.add_argument("--allow-modified", action="store_true",
                    help="run even if generated files differ from the sha256 sums of their "
                         "manifest (summary.json's provenance lists them)")
@@ -266,7 +270,9 @@ def _prepare(args: argparse.Namespace) -> tuple[RunFolder, Simulation]:
     folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
     rf = RunFolder(folder, force=args.force, unique=not args.out)
     from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (compiled on demand)
-    backend = load_backend(scen.configuration, args.backend, allow_modified=args.allow_modified)
+    backend = load_backend(scen.configuration, args.backend, allow_modified=args.allow_modified,
+                           n_points=scen.n_points, n_joints=len(scen.q0),
+                           generated=args.generated)
     sim = Simulation(scen, backend, log_every=args.log_every)
     check_fits(sim.log_size(), sim.n_steps, sim.log_every, scen.n_points, sim.theta.size,
                folder.parent)
