@@ -65,10 +65,11 @@ def start_constants(configuration: str, generated: Path | None) -> dict[str, str
     ctl = scen.controller
     if sim.alpha is None or sim.gamma0_diag is None:
         raise BackendError(f"scenario {name}: the example loop needs the adaptive law")
-    dh = scen.dh
+    from vsgen.runtime.backends.base import chain_inputs  # noqa: PLC0415
+    pre, post, offset = chain_inputs(scen.dh, be.n_joints)
     return {
-        "SCENARIO": name, "Q0": _c_list(scen.q0), "DH_A": _c_list(dh.a), "DH_D": _c_list(dh.d),
-        "DH_ALPHA": _c_list(dh.alpha), "DH_OFFSET": _c_list(dh.offset),
+        "SCENARIO": name, "Q0": _c_list(scen.q0), "PRE": _c_list(pre), "POST": _c_list(post),
+        "OFFSET": _c_list(offset), "NJ": str(be.n_joints),
         "A_BAR": _c_list(scen.A_bar), "R_C": _c_list(scen.R_c), "P_C": _c_list(scen.p_c),
         "X_P": _c_list(scen.x_p), "P_D": _c_list(scen.p_d),
         "THETA_HAT0": _c_list(sim.theta_hat0), "GAMMA0_DIAG": _c_list(sim.gamma0_diag),
