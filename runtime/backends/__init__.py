@@ -9,8 +9,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from vsgen.runtime.backends.base import Backend, BackendError, ClosedLoopState
-from vsgen.runtime.backends.manifest import Manifest, load_manifest
+from .base import Backend, BackendError, ClosedLoopState
+from .manifest import Manifest, load_manifest
 
 BACKENDS = ("c", "casadi", "numpy")
 
@@ -30,7 +30,7 @@ def load_backend(configuration: str, backend: str = "c", *, allow_modified: bool
     if backend not in BACKENDS:
         raise BackendError(f"backend '{backend}' is not known; allowed: {', '.join(BACKENDS)}")
     if manifest is None:
-        from vsgen.runtime.backends.locate import find_manifest  # noqa: PLC0415
+        from .locate import find_manifest  # noqa: PLC0415
         manifest = find_manifest(n_points, n_joints, generated)
     if configuration not in manifest.configurations:
         raise BackendError(f"configuration '{configuration}' is not in the generated manifest; "
@@ -44,13 +44,13 @@ def load_backend(configuration: str, backend: str = "c", *, allow_modified: bool
 def _construct(manifest: Manifest, configuration: str, backend: str,
                options: dict[str, Any]) -> Backend:
     if backend == "c":
-        from vsgen.runtime.backends.c_backend import CBackend
+        from .c_backend import CBackend
         return CBackend(manifest, configuration, **options)
     if backend == "casadi":
-        from vsgen.runtime.backends.casadi_backend import CasadiBackend
+        from .casadi_backend import CasadiBackend
         return CasadiBackend(manifest, configuration)
     if backend == "numpy":
-        from vsgen.runtime.backends.numpy_backend import NumpyBackend
+        from .numpy_backend import NumpyBackend
         return NumpyBackend(manifest, configuration)
     raise AssertionError(backend)  # pragma: no cover (checked above)
 

@@ -10,17 +10,24 @@ from __future__ import annotations
 import platform
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from vsgen.errors import BackendError
-from vsgen.runtime.model.kinematics import DH, Chain, chain_of
+from vsgen.errors import BackendError as BackendError  # re-exported for the backends
+from ..model.kinematics import DH, Chain, chain_of
+
+if TYPE_CHECKING:
+    from .closed_loop import PythonClosedLoop
+    from .manifest import Manifest
 
 Arm = DH | Chain
+Array = NDArray[np.float64]
+Fn = Callable[..., tuple[Array, ...]]
 
 
-def chain_inputs(arm: Arm, n_joints: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def chain_inputs(arm: Arm, n_joints: int) -> tuple[Array, Array, Array]:
     """The generated kinematics' inputs of an arm: pre and post (16n, column-major 4×4 blocks)
     and the joint offsets; BackendError if the arm has not ``n_joints`` joints."""
     if not isinstance(arm, (DH, Chain)):
@@ -30,7 +37,7 @@ def chain_inputs(arm: Arm, n_joints: int) -> tuple[np.ndarray, np.ndarray, np.nd
     if chain.n != n_joints:
         raise BackendError(f"the arm has {chain.n} joints, the generated code is for {n_joints} "
                            f"(derive it with `vsgen derive --joints {chain.n}`)")
-    def flat(T: np.ndarray) -> np.ndarray:
+    def flat(T: ArrayLike) -> Array:
         return np.ascontiguousarray(np.transpose(np.asarray(T, float), (0, 2, 1))).reshape(-1)
     return flat(chain.pre), flat(chain.post), np.asarray(chain.offset, float).reshape(-1)
 
@@ -41,7 +48,7 @@ class ClosedLoopState:
     s = Θ̃ᵀΓ⁻¹Θ̃ the parameter part of the Lyapunov function (NaN when the true Θ is unknown).
     The number of joints follows from the sizes: len(x) = n + p + p² + 1."""
 
-    x: np.ndarray
+    x: Array
     p: int
 
     @property
@@ -49,16 +56,16 @@ class ClosedLoopState:
         return int(self.x.size) - self.p - self.p * self.p - 1
 
     @property
-    def q(self) -> np.ndarray:
+    def q(self) -> Array:
         return self.x[:self.n_joints]
 
     @property
-    def theta_hat(self) -> np.ndarray:
+    def theta_hat(self) -> Array:
         n = self.n_joints
         return self.x[n:n + self.p]
 
     @property
-    def Gamma(self) -> np.ndarray:
+    def Gamma(self) -> Array:
         p, n = self.p, self.n_joints
         return self.x[n + p:n + p + p * p].reshape(p, p, order="F")
 
@@ -70,7 +77,8 @@ class ClosedLoopState:
         return ClosedLoopState(self.x.copy(), self.p)
 
     @classmethod
-    def initial(cls, q, theta_hat, Gamma, theta=None) -> "ClosedLoopState":
+    def initial(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
+                theta: ArrayLike | None = None) -> "ClosedLoopState":
         """The state at t = 0; s = Θ̃ᵀΓ⁻¹Θ̃ with Γ⁻¹ exact when Γ is diagonal."""
         G = np.asarray(Gamma, float)
         s = float("nan")
@@ -84,8 +92,9 @@ class ClosedLoopState:
         return cls.pack(q, theta_hat, G, s)
 
     @classmethod
-    def pack(cls, q, theta_hat, Gamma, s) -> "ClosedLoopState":
-        p = len(theta_hat)
+    def pack(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
+             s: float) -> "ClosedLoopState":
+        p = np.asarray(theta_hat).size
         x = np.concatenate([np.asarray(q, float), np.asarray(theta_hat, float),
                             np.asarray(Gamma, float).ravel(order="F"), [float(s)]])
         return cls(x, p)
@@ -94,10 +103,16 @@ class ClosedLoopState:
 INFO_KEYS = ("u", "p", "z", "p_hat", "z_hat")
 
 
-def run_by_steps(loop, state: "ClosedLoopState", dt: float, n_steps: int, method: str):
+class _Stepper(Protocol):
+    def step(self, state: ClosedLoopState, dt: float,
+             method: str = ...) -> tuple[ClosedLoopState, dict[str, Any]]: ...
+
+
+def run_by_steps(loop: _Stepper, state: ClosedLoopState, dt: float, n_steps: int,
+                 method: str) -> tuple[ClosedLoopState, dict[str, NDArray[Any]]]:
     """``loop.run`` from ``loop.step``: the final state and, per step, the state at its start
     (q, theta_hat, s) and its info, as arrays with one row a step."""
-    rows: dict[str, list] = {k: [] for k in ("q", "theta_hat", "s", *INFO_KEYS, "scale", "proj_active")}
+    rows: dict[str, list[Any]] = {k: [] for k in ("q", "theta_hat", "s", *INFO_KEYS, "scale", "proj_active")}
     for _ in range(n_steps):
         rows["q"].append(state.q.copy())
         rows["theta_hat"].append(state.theta_hat.copy())
@@ -110,10 +125,10 @@ def run_by_steps(loop, state: "ClosedLoopState", dt: float, n_steps: int, method
     return state, {k: np.array(v) for k, v in rows.items()}
 
 
-def as_input(fn: str, name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+def as_input(fn: str, name: str, value: object, shape: tuple[int, ...]) -> Array:
     """Check and convert one input; vectors may be given as (n,) or (n, 1)."""
     try:
-        a = np.asarray(value, dtype=float)
+        a: Array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise BackendError(f"{fn}: input '{name}' must be numeric with shape {shape}") from None
     want = tuple(shape)
@@ -133,7 +148,7 @@ class Backend:
 
     name = "abstract"
 
-    def __init__(self, manifest, configuration: str):
+    def __init__(self, manifest: Manifest, configuration: str) -> None:
         self.manifest = manifest
         self.configuration = configuration
         self.spec = manifest.config(configuration)
@@ -162,13 +177,13 @@ class Backend:
                 "modified_files": list(self.modified_files)}
 
     # -- to be provided by each backend: callables on checked, natural-shape arrays --------
-    def _impl(self, fn: str) -> Callable[..., tuple]:
+    def _impl(self, fn: str) -> Fn:
         raise NotImplementedError
 
-    def _robot(self, fn: str) -> Callable[..., tuple]:
+    def _robot(self, fn: str) -> Fn:
         raise NotImplementedError
 
-    def call(self, fn: str, *args, **kwargs) -> tuple[np.ndarray, ...]:
+    def call(self, fn: str, *args: ArrayLike, **kwargs: ArrayLike) -> tuple[Array, ...]:
         """Call a public function by name with positional or named inputs."""
         sig = self.spec["functions"].get(fn)
         if sig is None:
@@ -190,47 +205,54 @@ class Backend:
         arrays = [as_input(fn, i["name"], values[i["name"]], tuple(i["shape"])) for i in sig["inputs"]]
         return self._impl(fn)(*arrays)
 
-    def theta(self, A_bar, R_c, p_c, x_p) -> np.ndarray:
+    def theta(self, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike, x_p: ArrayLike) -> Array:
         return self.call("theta", A_bar, R_c, p_c, x_p)[0]
 
-    def pixels(self, A_bar, R_c, p_c, x_p, R_r, x_r):
+    def pixels(self, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike, x_p: ArrayLike,
+               R_r: ArrayLike, x_r: ArrayLike) -> tuple[Array, ...]:
         return self.call("pixels", A_bar, R_c, p_c, x_p, R_r, x_r)
 
-    def predict(self, R_r, x_r, Theta):
+    def predict(self, R_r: ArrayLike, x_r: ArrayLike, Theta: ArrayLike) -> tuple[Array, ...]:
         return self.call("predict", R_r, x_r, Theta)
 
-    def regressors(self, R_r, x_r, J_r, u, p, p_d, p_hat):
+    def regressors(self, R_r: ArrayLike, x_r: ArrayLike, J_r: ArrayLike, u: ArrayLike,
+                   p: ArrayLike, p_d: ArrayLike, p_hat: ArrayLike) -> tuple[Array, ...]:
         return self.call("regressors", R_r, x_r, J_r, u, p, p_d, p_hat)
 
-    def Pi(self, R_r, x_r, J_r, p, p_d, Theta) -> np.ndarray:
+    def Pi(self, R_r: ArrayLike, x_r: ArrayLike, J_r: ArrayLike, p: ArrayLike, p_d: ArrayLike,
+           Theta: ArrayLike) -> Array:
         return self.call("Pi", R_r, x_r, J_r, p, p_d, Theta)[0]
 
-    def control(self, R_r, x_r, J_r, p, p_d, Theta_hat, k) -> np.ndarray:
+    def control(self, R_r: ArrayLike, x_r: ArrayLike, J_r: ArrayLike, p: ArrayLike,
+                p_d: ArrayLike, Theta_hat: ArrayLike, k: ArrayLike) -> Array:
         return self.call("control", R_r, x_r, J_r, p, p_d, Theta_hat, k)[0]
 
-    def interaction(self, R_r, x_r, J_r, p, Theta) -> np.ndarray:
+    def interaction(self, R_r: ArrayLike, x_r: ArrayLike, J_r: ArrayLike, p: ArrayLike,
+                    Theta: ArrayLike) -> Array:
         return self.call("interaction", R_r, x_r, J_r, p, Theta)[0]
 
-    def depth_regressor(self, R_r, x_r) -> np.ndarray:
+    def depth_regressor(self, R_r: ArrayLike, x_r: ArrayLike) -> Array:
         return self.call("depth_regressor", R_r, x_r)[0]
 
-    def _joints(self, q) -> np.ndarray:
+    def _joints(self, q: ArrayLike) -> Array:
         return as_input("fkine", "q", q, (self.n_joints,))
 
-    def fkine(self, q, arm: Arm):
+    def fkine(self, q: ArrayLike, arm: Arm) -> tuple[Array, ...]:
         """(R_r, x_r) of the arm (a DH table or a Chain) at q, by the generated kinematics."""
         chain = chain_inputs(arm, self.n_joints)
         return self._robot("fkine")(self._joints(q), *chain)
 
-    def jacob0(self, q, arm: Arm) -> np.ndarray:
+    def jacob0(self, q: ArrayLike, arm: Arm) -> Array:
         """The 6×n base-frame geometric Jacobian, rows [v; ω], by the generated kinematics."""
         chain = chain_inputs(arm, self.n_joints)
         return self._robot("jacob0")(self._joints(q), *chain)[0]
 
-    def closed_loop(self, A_bar, R_c, p_c, x_p, arm: Arm, p_d, k, alpha, epsilon, u_max,
-                    adapt=True, theta=None):
+    def closed_loop(self, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike, x_p: ArrayLike,
+                    arm: Arm, p_d: ArrayLike, k: float, alpha: float, epsilon: float,
+                    u_max: float, adapt: bool = True,
+                    theta: ArrayLike | None = None) -> Any:
         """The closed loop; ``theta`` (the true Θ) enables s = Θ̃ᵀΓ⁻¹Θ̃ for V."""
-        from vsgen.runtime.backends.closed_loop import PythonClosedLoop
+        from .closed_loop import PythonClosedLoop
         chain_inputs(arm, self.n_joints)
         return PythonClosedLoop(self, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max,
                                 adapt, theta)

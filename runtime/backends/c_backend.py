@@ -6,23 +6,28 @@ import ctypes as ct
 import hashlib
 import json
 
-import numpy as np
+from typing import Any
 
-from vsgen.runtime.backends.base import Arm, Backend, BackendError, ClosedLoopState, chain_inputs
-from vsgen.runtime.backends.compile import build
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .base import Arm, Array, Backend, BackendError, ClosedLoopState, Fn, chain_inputs
+from .compile import build
+from .manifest import Manifest
 
 DP = ct.POINTER(ct.c_double)
 LP = ct.POINTER(ct.c_longlong)
 
 
-def _ptr(a: np.ndarray):
+def _ptr(a: Array) -> Any:
     return a.ctypes.data_as(DP)
 
 
 class _CFunction:
     """One CasADi-generated C function with its buffers."""
 
-    def __init__(self, lib, cname: str, in_sizes: list[int], out_sizes: list[int]):
+    def __init__(self, lib: ct.CDLL, cname: str, in_sizes: list[int],
+                 out_sizes: list[int]) -> None:
         self.name = cname
         self.f = getattr(lib, cname)
         self.f.restype = ct.c_int
@@ -37,7 +42,7 @@ class _CFunction:
         self.w = np.zeros(max(n_w, 1))
         self._iw, self._w = self.iw.ctypes.data_as(LP), _ptr(self.w)
 
-    def __call__(self, *flat):
+    def __call__(self, *flat: Array) -> list[Array]:
         for buf, a in zip(self.ins, flat):
             buf[:] = a
         if self.f(self.arg, self.res, self._iw, self._w, 0) != 0:
@@ -48,7 +53,8 @@ class _CFunction:
 class CBackend(Backend):
     name = "c"
 
-    def __init__(self, manifest, configuration: str, flags: list[str] | None = None):
+    def __init__(self, manifest: Manifest, configuration: str,
+                 flags: list[str] | None = None) -> None:
         super().__init__(manifest, configuration)
         folder = manifest.root / configuration
         sources = [folder / s for s in self.spec["c_sources"]]
@@ -71,7 +77,7 @@ class CBackend(Backend):
                            for n, o in (("fkine", [9, 3]), ("jacob0", [6 * nj]))}
         self.prefix = prefix
 
-    def _build_info(self) -> dict:
+    def _build_info(self) -> dict[str, Any]:
         lib = self.library
         return {"library_sha256": lib.sha256, "compiler": f"{lib.compiler}: {lib.compiler_version}",
                 "flags": " ".join(lib.flags)}
@@ -83,28 +89,30 @@ class CBackend(Backend):
             raise BackendError(f"{self.library_path}: {fn} has {n_in()} inputs, the manifest says "
                                f"{len(self.spec['functions'][fn]['inputs'])}: stale cache or manifest")
 
-    def _impl(self, fn: str):
+    def _impl(self, fn: str) -> Fn:
         f = self._fns[fn]
         outs = self.spec["functions"][fn]["outputs"]
 
-        def run(*arrays):
+        def run(*arrays: Array) -> tuple[Array, ...]:
             res = f(*[a.ravel(order="F") for a in arrays])
             return tuple(r.reshape(o["shape"], order="F") if o["shape"][1] != 1 and o["dense"] else r
                          for r, o in zip(res, outs))
         return run
 
-    def _robot(self, fn: str):
+    def _robot(self, fn: str) -> Fn:
         f = self._robot_fns[fn]
 
-        def run(q, pre, post, offset):
+        def run(q: Array, pre: Array, post: Array, offset: Array) -> tuple[Array, ...]:
             res = f(q, pre, post, offset)
             if fn == "fkine":
                 return res[0].reshape(3, 3, order="F"), res[1]
             return (res[0].reshape(6, -1, order="F"),)
         return run
 
-    def closed_loop(self, A_bar, R_c, p_c, x_p, arm: Arm, p_d, k, alpha, epsilon, u_max,
-                    adapt=True, theta=None):
+    def closed_loop(self, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike,
+                 x_p: ArrayLike, arm: Arm, p_d: ArrayLike, k: float, alpha: float,
+                 epsilon: float, u_max: float, adapt: bool = True,
+                    theta: ArrayLike | None = None) -> "CClosedLoop":
         return CClosedLoop(self, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max, adapt,
                            theta)
 
@@ -117,14 +125,14 @@ class KernelLayout:
     """The kernel's blocks by name, from the manifest's ``kernel.layout``: packs parameters,
     views info and log rows, and maps the state to ClosedLoopState's order."""
 
-    def __init__(self, kern: dict):
+    def __init__(self, kern: dict[str, Any]) -> None:
         self.blocks = {b: {e["name"]: (int(e["offset"]), int(e["size"])) for e in entries}
                        for b, entries in kern["layout"].items()}
 
     def size(self, block: str) -> int:
         return sum(n for _, n in self.blocks[block].values())
 
-    def pack(self, block: str, values: dict[str, np.ndarray]) -> np.ndarray:
+    def pack(self, block: str, values: dict[str, ArrayLike]) -> Array:
         """One flat block from arrays by name (column-major); every entry must be given."""
         entries = self.blocks[block]
         if set(values) != set(entries):
@@ -137,25 +145,25 @@ class KernelLayout:
             out[offset:offset + n] = v
         return out
 
-    def view(self, block: str, flat: np.ndarray, name: str) -> np.ndarray:
+    def view(self, block: str, flat: NDArray[Any], name: str) -> NDArray[Any]:
         """Entry ``name`` of a block (the last axis of ``flat``), as a view."""
         offset, n = self.blocks[block][name]
         return flat[..., offset:offset + n]
 
-    def order(self, block: str, canonical: tuple[str, ...]) -> np.ndarray | None:
+    def order(self, block: str, canonical: tuple[str, ...]) -> NDArray[np.intp] | None:
         """Indices taking the kernel's block to the canonical order (None: already in it)."""
         idx = np.concatenate([np.arange(o, o + n) for o, n in
                               (self.blocks[block][name] for name in canonical)])
         return None if np.array_equal(idx, np.arange(idx.size)) else idx
 
 
-def layout_hash(layout: dict) -> str:
+def layout_hash(layout: dict[str, Any]) -> str:
     """sha256 (16 hex digits) of the resolved layout's canonical JSON, as the kernel carries."""
     text = json.dumps(layout, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _check_layout_hash(be: CBackend, kern: dict) -> None:
+def _check_layout_hash(be: CBackend, kern: dict[str, Any]) -> None:
     """A manifest layout that is not the one the kernel was built with (even a reordering that
     keeps every size) stops here."""
     fn = getattr(be.lib, f"{be.prefix}_layout_hash")
@@ -170,8 +178,10 @@ def _check_layout_hash(be: CBackend, kern: dict) -> None:
 class CClosedLoop:
     """The whole RK4/Euler step in the generated kernel: one C call per step."""
 
-    def __init__(self, be: CBackend, A_bar, R_c, p_c, x_p, arm: Arm, p_d, k, alpha, epsilon, u_max,
-                 adapt, theta=None):
+    def __init__(self, be: CBackend, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike,
+                 x_p: ArrayLike, arm: Arm, p_d: ArrayLike, k: float, alpha: float,
+                 epsilon: float, u_max: float, adapt: bool,
+                 theta: ArrayLike | None = None) -> None:
         kern = be.spec["kernel"]
         self.p, self.n = be.p, be.n_points
         self.errors = kern["errors"]
@@ -211,7 +221,8 @@ class CClosedLoop:
         self._pw, self._piw = self.work.ctypes.data, self.iwork.ctypes.data
         self._p_d = np.asarray(p_d, float).copy()
 
-    def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
+    def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike,
+                      Gamma0: ArrayLike) -> ClosedLoopState:
         return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
     def _method(self, method: str) -> int:
@@ -236,14 +247,15 @@ class CClosedLoop:
     def _state(self, x: np.ndarray) -> ClosedLoopState:
         return ClosedLoopState(x if self._to_state is None else x[self._to_state], self.p)
 
-    def _info(self, info: np.ndarray) -> dict:
+    def _info(self, info: Array) -> dict[str, Any]:
         """Views into this step's own info array (no copies), by the layout's names."""
         lay = self.layout
         v = {name: lay.view("info", info, name) for name in ("u", "p", "z", "p_hat", "z_hat")}
         return {**v, "e": v["p"] - self._p_d, "scale": float(lay.view("info", info, "scale")[0]),
                 "proj_active": int(lay.view("info", info, "projections")[0])}
 
-    def step(self, state: ClosedLoopState, dt: float, method: str = "rk4"):
+    def step(self, state: ClosedLoopState, dt: float,
+             method: str = "rk4") -> tuple[ClosedLoopState, dict[str, Any]]:
         code = self._method(method)
         x_next = np.empty(self.n_state)
         info = np.empty(self.n_info)
@@ -253,7 +265,7 @@ class CClosedLoop:
         self.info = info                          # the kernel's raw info of the last call
         return self._state(x_next), self._info(info)
 
-    def evaluate(self, state: ClosedLoopState) -> dict:
+    def evaluate(self, state: ClosedLoopState) -> dict[str, Any]:
         dx = np.empty(self.n_state)
         info = np.empty(self.n_info)
         x = self._kernel_x(state)
@@ -262,7 +274,8 @@ class CClosedLoop:
         self.info = info
         return self._info(info)
 
-    def run(self, state: ClosedLoopState, dt: float, n_steps: int, method: str = "rk4"):
+    def run(self, state: ClosedLoopState, dt: float, n_steps: int,
+            method: str = "rk4") -> tuple[ClosedLoopState, dict[str, Any]]:
         """``n_steps`` steps in one C call; per step the state at its start (q, theta_hat, s)
         and its info, as arrays with one row a step (as ``base.run_by_steps``)."""
         code = self._method(method)

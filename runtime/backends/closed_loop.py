@@ -2,28 +2,36 @@
 numpy routes). The C route runs the same algorithm in the generated kernel."""
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
-from vsgen.runtime.backends.base import BackendError, ClosedLoopState, chain_inputs, run_by_steps
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .base import Arm, Array, BackendError, ClosedLoopState, chain_inputs, run_by_steps
+
+if TYPE_CHECKING:
+    from .base import Backend
 
 METHODS = ("rk4", "euler")
 
 
-def update_terms(Gamma, W3, Wbar, e, p_tilde, alpha):
+def update_terms(Gamma: Array, W3: Array, Wbar: Array, e: Array, p_tilde: Array,
+                 alpha: float) -> tuple[Array, Array, Array]:
     """Θ̂̇ before projection (44), Γ̇ (49), and g = αW̄ᵀp̃ + W3ᵀe (so Θ̂̇ = Γg)."""
-    g = alpha * Wbar.T @ p_tilde + W3.T @ e
+    g: Array = alpha * Wbar.T @ p_tilde + W3.T @ e
     Y = Wbar @ Gamma
     return Gamma @ g, symmetric_from_upper(-2.0 * Y.T @ Y), g
 
 
-def symmetric_from_upper(M: np.ndarray) -> np.ndarray:
+def symmetric_from_upper(M: Array) -> Array:
     """M's upper triangle mirrored below: exactly symmetric (BLAS products such as YᵀY are not,
     their blocking decides the rounding of each entry separately)."""
-    upper = np.triu(M)
+    upper: Array = np.triu(M)
     return upper + np.triu(M, 1).T
 
 
-def project(Gamma, Zd, z_hat, eps, theta_dot, scales=None) -> int:
+def project(Gamma: Array, Zd: Array, z_hat: Array, eps: float, theta_dot: Array,
+            scales: Array | None = None) -> int:
     """Γ-weighted projection keeping W2Θ̂2i ≥ ε (in place): Θ̂̇ −= scales_i Γ a_i with a_i the
     row i of Zd; returns how many acted (and fills ``scales`` when given)."""
     count = 0
@@ -48,8 +56,10 @@ def project(Gamma, Zd, z_hat, eps, theta_dot, scales=None) -> int:
 class PythonClosedLoop:
     """q̇ = u, u = −kΠ̂ᵀe (27) saturated, projected (44), (48), (49)."""
 
-    def __init__(self, be, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max, adapt=True,
-                 theta=None):
+    def __init__(self, be: Backend, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike,
+                 x_p: ArrayLike, arm: Arm, p_d: ArrayLike, k: float, alpha: float,
+                 epsilon: float, u_max: float, adapt: bool = True,
+                 theta: ArrayLike | None = None) -> None:
         self.be = be
         self.truth = (np.asarray(A_bar, float), np.asarray(R_c, float), np.asarray(p_c, float),
                       np.asarray(x_p, float))
@@ -61,10 +71,11 @@ class PythonClosedLoop:
         self.p = be.p
         self.theta = None if theta is None else np.asarray(theta, float)
 
-    def initial_state(self, q0, theta_hat0, Gamma0) -> ClosedLoopState:
+    def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike,
+                      Gamma0: ArrayLike) -> ClosedLoopState:
         return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
-    def _rhs(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
+    def _rhs(self, x: Array) -> tuple[Array, dict[str, Any]]:
         be, p = self.be, self.p
         st = ClosedLoopState(x, p)
         q = np.array(st.q)
@@ -97,10 +108,11 @@ class PythonClosedLoop:
                 "scale": scale, "proj_active": n_proj}
         return dx, info
 
-    def evaluate(self, state: ClosedLoopState) -> dict:
+    def evaluate(self, state: ClosedLoopState) -> dict[str, Any]:
         return self._rhs(state.x)[1]
 
-    def step(self, state: ClosedLoopState, dt: float, method: str = "rk4"):
+    def step(self, state: ClosedLoopState, dt: float,
+             method: str = "rk4") -> tuple[ClosedLoopState, dict[str, Any]]:
         if method not in METHODS:
             raise BackendError(f"integration method '{method}' is not known; allowed: "
                                f"{', '.join(METHODS)}")
@@ -113,6 +125,7 @@ class PythonClosedLoop:
         k4, _ = self._rhs(x + dt * k3)
         return ClosedLoopState(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), self.p), info
 
-    def run(self, state: ClosedLoopState, dt: float, n_steps: int, method: str = "rk4"):
+    def run(self, state: ClosedLoopState, dt: float, n_steps: int,
+            method: str = "rk4") -> tuple[ClosedLoopState, dict[str, Any]]:
         """``n_steps`` steps; see ``base.run_by_steps``."""
         return run_by_steps(self, state, dt, n_steps, method)

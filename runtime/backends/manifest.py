@@ -5,6 +5,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from vsgen.errors import BackendError, ProvenanceError
 
@@ -13,7 +14,7 @@ GENERATED = Path(__file__).resolve().parent.parent.parent / "generated"
 
 def generated_dir() -> Path:
     try:
-        import vsgen.generated as g
+        import vsgen.generated as g  # type: ignore[import-not-found, unused-ignore]  # (mypy does not follow the editable install's import hook)
         return Path(g.__file__).parent
     except ImportError:  # pragma: no cover
         return GENERATED
@@ -37,14 +38,16 @@ class Layout:
 @dataclass(frozen=True)
 class Manifest:
     root: Path
-    data: dict
+    data: dict[str, Any]
 
     @property
-    def configurations(self) -> dict:
-        return self.data["configurations"]
+    def configurations(self) -> dict[str, Any]:
+        configurations: dict[str, Any] = self.data["configurations"]
+        return configurations
 
-    def config(self, name: str) -> dict:
-        return self.configurations[name]
+    def config(self, name: str) -> dict[str, Any]:
+        spec: dict[str, Any] = self.configurations[name]
+        return spec
 
     @property
     def n_joints(self) -> int:

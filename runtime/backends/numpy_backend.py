@@ -2,35 +2,41 @@
 from __future__ import annotations
 
 import importlib.util
+from typing import Any
 
 import numpy as np
 
-from vsgen.runtime.model import kinematics
-from vsgen.runtime.backends.base import Backend
+from ..model import kinematics
+from .base import Array, Backend, BackendError, Fn
+from .manifest import Manifest
 
 
 class NumpyBackend(Backend):
     name = "numpy"
 
-    def __init__(self, manifest, configuration: str):
+    def __init__(self, manifest: Manifest, configuration: str) -> None:
         super().__init__(manifest, configuration)
         path = manifest.root / configuration / "numpy_functions.py"
         spec = importlib.util.spec_from_file_location(f"vsgen_generated_{configuration}_np", path)
-        self.mod = importlib.util.module_from_spec(spec)
+        if spec is None or spec.loader is None:
+            raise BackendError(f"cannot load the generated numpy module {path}")
+        self.mod: Any = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(self.mod)
 
-    def _impl(self, fn: str):
+    def _impl(self, fn: str) -> Fn:
         m = self.mod
         if fn == "theta":
             return lambda *a: (m.theta(*a),)
         if fn == "Pi":
             return lambda R_r, x_r, J_r, p, p_d, Th: (m.Pi_nu(R_r, x_r, p, p_d, Th) @ J_r,)
         if fn == "control":
-            def control(R_r, x_r, J_r, p, p_d, Th, k):
+            def control(R_r: Array, x_r: Array, J_r: Array, p: Array, p_d: Array, Th: Array,
+                        k: Array) -> tuple[Array]:
                 return (-k[0] * (m.Pi_nu(R_r, x_r, p, p_d, Th) @ J_r).T @ (p - p_d),)
             return control
         if fn == "interaction":
-            def interaction(R_r, x_r, J_r, p, Th):
+            def interaction(R_r: Array, x_r: Array, J_r: Array, p: Array,
+                            Th: Array) -> tuple[Array]:
                 G, depths = m.interaction_nu(R_r, x_r, p, Th)
                 return ((G / depths[:, None]) @ J_r,)
             return interaction
@@ -38,11 +44,12 @@ class NumpyBackend(Backend):
             return lambda *a: (m.depth_regressor(*a),)
         if fn == "core":
             raise NotImplementedError("core is the C kernel's entry; use the parts on this route")
-        return getattr(m, fn)
+        f: Fn = getattr(m, fn)
+        return f
 
-    def _robot(self, fn: str):
-        def chain(pre, post, offset) -> kinematics.Chain:
-            def blocks(flat):
+    def _robot(self, fn: str) -> Fn:
+        def chain(pre: Array, post: Array, offset: Array) -> kinematics.Chain:
+            def blocks(flat: Array) -> Array:
                 return np.transpose(flat.reshape(-1, 4, 4), (0, 2, 1))   # column-major 4×4s
             return kinematics.Chain(pre=blocks(pre), post=blocks(post), offset=offset)
         if fn == "fkine":
