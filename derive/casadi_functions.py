@@ -6,6 +6,8 @@ sorted order, so the SX graph, and with it the generated C, does not depend on h
 """
 from __future__ import annotations
 
+from typing import Callable, Iterable
+
 import casadi as ca
 import symengine as se
 
@@ -59,7 +61,7 @@ class Translator:
             return ca.power(self(base), self(exp))
         raise TypeError(f"cannot translate {type(e).__name__}: {e}")
 
-    def matrix(self, m, rows: int, cols: int) -> ca.SX:
+    def matrix(self, m: Iterable[se.Basic], rows: int, cols: int) -> ca.SX:
         """Dense SX from a row-major sequence, structural zeros kept as zeros (sparse)."""
         out = ca.SX(rows, cols)
         vals = list(m)
@@ -89,9 +91,12 @@ class Inputs:
         inputs = {"x_r": self.x_r, "p_c": self.p_c, "R_r": self.R_r, "R_c": self.R_c,
                   "A_bar": self.A_bar, "x_p": self.x_p, "p": self.p, "p_d": self.p_d,
                   "p_hat": self.p_hat, "nu": nu, "Theta": theta}
-        return {name: inputs[inp][idx if len(idx) == 2 else idx[0]]
-                for name, (inp, idx) in symbol_inputs(m.n_points, m.p).items()
-                if inputs[inp] is not None}
+        out: dict[str, ca.SX] = {}
+        for name, (inp, idx) in symbol_inputs(m.n_points, m.p).items():
+            source = inputs[inp]
+            if source is not None:
+                out[name] = source[idx if len(idx) == 2 else idx[0]]
+        return out
 
 
 def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
@@ -103,7 +108,7 @@ def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
     zero_nu = ca.SX.zeros(NU)
     theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
 
-    def tr(nu_expr, theta=None) -> Translator:
+    def tr(nu_expr: ca.SX, theta: ca.SX | None = None) -> Translator:
         return Translator(I.table(m, nu_expr, theta))
 
     f: dict[str, ca.Function] = {}
@@ -161,7 +166,7 @@ def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
     return f
 
 
-def interaction(m: Model, I: Inputs, tr) -> ca.SX:
+def interaction(m: Model, I: Inputs, tr: Callable[..., Translator]) -> ca.SX:
     """L(Θ) with ṗ = L u (eqs. 8, 18): rows of Model.interaction_nu divided by the depths."""
     G, depths = m.interaction_nu(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
     T = tr(ca.SX.zeros(NU), I.Theta)

@@ -7,13 +7,13 @@ one, used only by verification to show the erratum (NOTES §2.1), never by the d
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, TypeAlias
 
 import symengine as se
 
 from .symbols import skew
 
-Vec = se.DenseMatrix
+Vec: TypeAlias = se.DenseMatrix
 MbarFn = Callable[[se.DenseMatrix, se.DenseMatrix, Vec, Vec, Vec], Vec]
 RateFn = Callable[[se.DenseMatrix, se.DenseMatrix, Vec, Vec, Vec, Vec], Vec]
 
@@ -35,27 +35,27 @@ class Configuration:
     corrected_rate: RateFn           # the corrected closed form (NOTES §2.1 / §1)
 
 
-def _in_hand_mbar(R_c, R_r, x_r, p_c, x_i):
+def _in_hand_mbar(R_c: Vec, R_r: Vec, x_r: Vec, p_c: Vec, x_i: Vec) -> Vec:
     """Eq. (29): m̄_i = R_c [R_rᵀ (x_pi − x_r) + p_c]."""
     return R_c * (R_r.T * (x_i - x_r) + p_c)
 
 
-def _in_hand_printed(R_c, R_r, x_r, x_i, p_c, nu):
+def _in_hand_printed(R_c: Vec, R_r: Vec, x_r: Vec, x_i: Vec, p_c: Vec, nu: Vec) -> Vec:
     """Eq. (10) as printed: R_c [−R_r, S(R_r (x_pi − x_r))] J_r u."""
     return R_c * _hstack(-R_r, skew(R_r * (x_i - x_r))) * nu
 
 
-def _in_hand_corrected(R_c, R_r, x_r, x_i, p_c, nu):
+def _in_hand_corrected(R_c: Vec, R_r: Vec, x_r: Vec, x_i: Vec, p_c: Vec, nu: Vec) -> Vec:
     """Corrected (10): R_c R_rᵀ [−I, S(x_pi − x_r)] J_r u with the base-frame J_r."""
     return R_c * R_r.T * _hstack(-se.eye(3), skew(x_i - x_r)) * nu
 
 
-def _fixed_mbar(R_c, R_r, x_r, p_c, x_i):
+def _fixed_mbar(R_c: Vec, R_r: Vec, x_r: Vec, p_c: Vec, x_i: Vec) -> Vec:
     """Fixed camera: m̄_i = R_c (x_r + R_r s_i − x_c)."""
     return R_c * (x_r + R_r * x_i - p_c)
 
 
-def _fixed_corrected(R_c, R_r, x_r, x_i, p_c, nu):
+def _fixed_corrected(R_c: Vec, R_r: Vec, x_r: Vec, x_i: Vec, p_c: Vec, nu: Vec) -> Vec:
     """ṁ̄_i = R_c [I, −S(R_r s_i)] J_r u (NOTES §1)."""
     return R_c * _hstack(se.eye(3), -skew(R_r * x_i)) * nu
 

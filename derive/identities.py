@@ -9,11 +9,12 @@ an entry of ``cleared`` may be a pair (a, b) of unexpanded sides, proved by expa
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Iterable
 
 import symengine as se
 
 from .model import Model, jacobian_nu, time_derivative
-from .symbols import expand_matrix
+from .symbols import Signals, expand_matrix
 
 
 @dataclass
@@ -21,14 +22,15 @@ class Identity:
     key: str
     identity: str
     equation: str
-    lhs: list
-    rhs: list
-    cleared: list | None
+    lhs: list[Any]
+    rhs: list[Any]
+    cleared: list[Any] | None
     holds: bool = True
     erratum: int | None = None
 
 
-def clear_affine(expr, p_syms: list, numerators: list, den) -> se.Basic:
+def clear_affine(expr: se.Basic, p_syms: list[se.Basic], numerators: list[se.Basic],
+                 den: se.Basic) -> se.Basic:
     """den · expr with p_k = numerators_k / den, for expr affine in the p_k (no division)."""
     grads = [se.diff(expr, p) for p in p_syms]
     for p, g in zip(p_syms, grads):
@@ -38,7 +40,7 @@ def clear_affine(expr, p_syms: list, numerators: list, den) -> se.Basic:
     return se.expand(den * base + sum((nk * g for nk, g in zip(numerators, grads)), se.Integer(0)))
 
 
-def _flat(ms) -> list:
+def _flat(ms: Iterable[Any]) -> list[Any]:
     return [v for m in ms for v in (m if isinstance(m, se.DenseMatrix) else [m])]
 
 
@@ -196,11 +198,11 @@ def identities(m: Model) -> list[Identity]:
     return out
 
 
-def _pix(s, i: int) -> list:
+def _pix(s: Signals, i: int) -> list[se.Basic]:
     return [s.p[2 * i], s.p[2 * i + 1]]
 
 
-def _dt(m: Model, expr):
+def _dt(m: Model, expr: se.Basic) -> se.Basic:
     return time_derivative(expr, m.s)
 
 
@@ -208,6 +210,8 @@ def _printed_transposed(m: Model) -> list[se.DenseMatrix]:
     """(10) with R_r → R_rᵀ and the mixed Jacobian: R_c [−R_rᵀ, S(R_rᵀ(x − x_r))] [v; R_rᵀω]."""
     s, x = m.s, m.x
     mixed = se.DenseMatrix(6, 1, list(s.v) + list(s.R_r.T * s.omega))
-    return [expand_matrix(m.config.printed_rate(x.R_c, s.R_r.T, s.x_r, pt, x.p_c, mixed))
+    printed_rate = m.config.printed_rate
+    assert printed_rate is not None, "only for a configuration the paper printed a rate for"
+    return [expand_matrix(printed_rate(x.R_c, s.R_r.T, s.x_r, pt, x.p_c, mixed))
             for pt in x.points]
 

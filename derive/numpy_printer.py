@@ -3,6 +3,8 @@
 route of the runtime: no CasADi, no compiler."""
 from __future__ import annotations
 
+from typing import Any
+
 import symengine as se
 
 from .layout import symbol_inputs
@@ -26,7 +28,8 @@ def _locals(m: Model, names: set[str]) -> list[str]:
     return [f"    {name} = {table[name]}" for name in sorted(names)]
 
 
-def _function(m: Model, name: str, outputs: list[tuple[str, list, tuple[int, int]]], pre: str = "") -> str:
+def _function(m: Model, name: str, outputs: list[tuple[str, list[Any], tuple[int, ...]]],
+              pre: str = "") -> str:
     exprs = [e for _, vals, _ in outputs for e in vals]
     reps, reduced = se.cse(exprs)
     rename = {sym: se.Symbol(f"_t{k}") for k, (sym, _) in enumerate(reps)}

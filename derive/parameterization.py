@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import Any
+
 import symengine as se
 
 from .errors import DerivationError
@@ -153,7 +155,7 @@ def parameterize(numerators: list[se.DenseMatrix], depths: list[se.Basic],
     for r, (i, kind, expr) in enumerate(rows):
         for mono, coeff in split_monomials(expr, unknowns, f"{kind}-row of point {i + 1}").items():
             columns.setdefault(mono, {})[r] = coeff
-    merged: dict[tuple, list[se.Basic]] = {}
+    merged: dict[tuple[tuple[int, str], ...], list[se.Basic]] = {}
     for mono, col in columns.items():
         key = tuple(sorted((r, str(c)) for r, c in col.items()))
         merged.setdefault(key, []).append(mono)
@@ -179,7 +181,7 @@ def parameterize(numerators: list[se.DenseMatrix], depths: list[se.Basic],
         )
         drafts.append((entry, str(first), col))
 
-    def order(d):
+    def order(d: tuple[Any, str, Any]) -> tuple[int, int, int, str, str]:
         e, coeff, _ = d
         return (-1 if e.point is None else e.point, ROW_KINDS.index(e.row_kind),
                 COEFF_KINDS.index(e.coeff_kind), coeff, e.name)

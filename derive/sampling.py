@@ -5,6 +5,8 @@ sampled Θ̂ by eq. (36), so every identity that needs consistency gets it.
 """
 from __future__ import annotations
 
+from typing import Any, Mapping
+
 import numpy as np
 import symengine as se
 
@@ -47,11 +49,11 @@ class Evaluator:
         self.n_hat = m.param.N * th
         self.z_hat = m.param.Zd * th
 
-    def vector(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+    def vector(self, arrays: Mapping[str, Any]) -> np.ndarray:
         """The symbol values from input arrays by name (symbols of absent inputs are 0)."""
         return symbol_values(self.names, arrays, self.table)
 
-    def __call__(self, exprs, state: dict[str, np.ndarray]) -> np.ndarray:
+    def __call__(self, exprs: Any, state: Mapping[str, Any]) -> np.ndarray:
         key = id(exprs)
         if key not in self._cache:
             flat = list(exprs) if not isinstance(exprs, se.DenseMatrix) else list(exprs)
@@ -61,9 +63,9 @@ class Evaluator:
 
 
 def sample_state(model: Model, ev: Evaluator, rng: np.random.Generator,
-                 physical: dict[str, np.ndarray] | None = None,
+                 physical: dict[str, Any] | None = None,
                  R_r: np.ndarray | None = None, x_r: np.ndarray | None = None,
-                 nu: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                 nu: np.ndarray | None = None) -> dict[str, Any]:
     """A random consistent state; fixed pieces may be given (used by the FD check)."""
     m = model
     n = m.n_points
@@ -74,11 +76,11 @@ def sample_state(model: Model, ev: Evaluator, rng: np.random.Generator,
         }
         Rr = random_rotation(rng) if R_r is None else R_r
         xr = rng.uniform(-1, 1, 3) if x_r is None else x_r
-        vals = {"phys": phys, "R_r": Rr, "x_r": xr,
+        vals: dict[str, Any] = {"phys": phys, "R_r": Rr, "x_r": xr,
                 "nu": rng.normal(size=6) if nu is None else nu,
                 "p_d": rng.uniform(0, 640, 2 * n)}
-        arrays = {**phys, "R_r": Rr, "x_r": xr, "nu": vals["nu"]}
-        state = {"vector": ev.vector(arrays)}
+        arrays: dict[str, Any] = {**phys, "R_r": Rr, "x_r": xr, "nu": vals["nu"]}
+        state: dict[str, Any] = {"vector": ev.vector(arrays)}
         z = ev(ev.z, state)
         if np.min(np.abs(z)) < 0.1 and physical is None:
             continue

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from typing import Any, Sequence
 
 import numpy as np
 import symengine as se
@@ -35,7 +36,7 @@ class CheckResult:
     passed: bool
     expected: str
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["passed"] = bool(self.passed)
         d["residual"] = float(self.residual) if self.residual == self.residual else None
@@ -52,15 +53,15 @@ def prove(ident: Identity, engine: str = "symengine") -> bool:
     if engine == "sympy":
         import sympy
 
-        def zero(e) -> bool:
+        def zero(e: Any) -> bool:
             if isinstance(e, tuple):
                 a, b = (sympy.sympify(v) for v in e)
-                return sympy.expand(a - b) == 0
-            return sympy.expand(sympy.sympify(e)) == 0
+                return bool(sympy.expand(a - b) == 0)
+            return bool(sympy.expand(sympy.sympify(e)) == 0)
     else:
-        def zero(e) -> bool:
-            return se.expand(e[0] - e[1] if isinstance(e, tuple) else e) == 0
-    return all(zero(e) for e in ident.cleared)
+        def zero(e: Any) -> bool:
+            return bool(se.expand(e[0] - e[1] if isinstance(e, tuple) else e) == 0)
+    return all(zero(e) for e in ident.cleared or [])
 
 
 def _expected(ident: Identity) -> str:
@@ -92,7 +93,8 @@ def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "syme
     return out
 
 
-def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]:
+def structural_checks(m: Model, ev: Evaluator, states: list[dict[str, Any]],
+                      rng: np.random.Generator) -> list[CheckResult]:
     """Counts, the Lyapunov derivative and the excitation conditions: errata 6, 7 and 8."""
     cfg, par, n = m.config.name, m.param, m.n_points
     out = []
@@ -130,7 +132,8 @@ def structural_checks(m: Model, ev: Evaluator, states, rng) -> list[CheckResult]
     return out
 
 
-def identifiability_check(m: Model, ev: Evaluator, st0: dict, rng, n_poses: int = 60) -> CheckResult:
+def identifiability_check(m: Model, ev: Evaluator, st0: dict[str, Any], rng: np.random.Generator,
+                          n_poses: int = 60) -> CheckResult:
     """(51): ∫W̄ᵀW̄ at Θ̂ = Θ over ``n_poses`` random poses has rank p − 1, its null vector along Θ.
 
     The rank is read from the singular values of the stacked W̄ rows with unit-norm columns:
@@ -160,7 +163,8 @@ def identifiability_check(m: Model, ev: Evaluator, st0: dict, rng, n_poses: int 
                        "fails (erratum 8)")
 
 
-def excitation_check(m: Model, ev: Evaluator, states, motion: str = "regulation") -> CheckResult:
+def excitation_check(m: Model, ev: Evaluator, states: list[dict[str, Any]],
+                     motion: str = "regulation") -> CheckResult:
     """(50) along a motion that stops: λmin of ∫Π̂Π̂ᵀ over a sliding window decays to 0.
 
     The pose converges to a goal along a decaying multi-frequency motion (envelope e^{-t},
@@ -177,7 +181,7 @@ def excitation_check(m: Model, ev: Evaluator, states, motion: str = "regulation"
                        ratio, ratio < PE_DECAY, "fails (erratum 8)")
 
 
-def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation",
+def window_lambda_min(m: Model, ev: Evaluator, states: list[dict[str, Any]], motion: str = "regulation",
                       duration: float = 12.0, dt: float = 0.05) -> tuple[float, float]:
     """λmin of ∫Π̂Π̂ᵀ dt (scaled by its largest eigenvalue) over the first and last 1 s window."""
     st0 = next((s for s in states if np.min(s["z"]) > 0.1), states[0])
@@ -212,7 +216,8 @@ def window_lambda_min(m: Model, ev: Evaluator, states, motion: str = "regulation
 
 def _p_hat(ev: Evaluator, vec: np.ndarray, n: int) -> np.ndarray:
     st = {"vector": vec}
-    return ev(ev.n_hat, st) / np.repeat(ev(ev.z_hat, st), 2)
+    out: np.ndarray = ev(ev.n_hat, st) / np.repeat(ev(ev.z_hat, st), 2)
+    return out
 
 
 def _expm_so3(w: np.ndarray) -> np.ndarray:
@@ -222,7 +227,8 @@ def _expm_so3(w: np.ndarray) -> np.ndarray:
         return np.eye(3)
     k = w / a
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+    R: np.ndarray = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+    return R
 
 
 def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndarray:
@@ -252,7 +258,7 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
         phys, p_d = st["phys"], st["p_d"]
         q0, u = rng.uniform(-np.pi, np.pi, n_joints), rng.normal(size=n_joints)
 
-        def pixels(t: float):
+        def pixels(t: float) -> tuple[np.ndarray, np.ndarray]:
             R, x = f["fkine"](q0 + t * u, *dh)
             s = sample_state(m, ev, rng, physical=phys, R_r=np.array(R), x_r=np.array(x).ravel(),
                              nu=np.zeros(6))
@@ -264,7 +270,9 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
         done += 1
         h = 2e-4
         P = [pixels(k * h) for k in (-2, -1, 1, 2)]
-        d = lambda i: (P[0][i] - 8 * P[1][i] + 8 * P[2][i] - P[3][i]) / (12 * h)
+        def d(i: int) -> np.ndarray:
+            rate: np.ndarray = (P[0][i] - 8 * P[1][i] + 8 * P[2][i] - P[3][i]) / (12 * h)
+            return rate
         e0 = p0 - p_d
         lhs = np.repeat(z0, 2) * d(0) + 0.5 * np.repeat(d(1), 2) * e0
         R, x = f["fkine"](q0, *dh)
@@ -280,8 +288,9 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
                        worst, worst <= FD_TOL, "holds")
 
 
-def run(configurations=None, n_points: int = 4, n_states: int = 50, engine: str = "symengine",
-        n_joints: int = N_JOINTS):
+def run(configurations: list[str] | None = None, n_points: int = 4, n_states: int = 50,
+        engine: str = "symengine",
+        n_joints: int = N_JOINTS) -> tuple[list[CheckResult], float]:
     """All checks for the named configurations (the finite-difference one on an ``n_joints``
     arm); returns (results, seconds)."""
     t0 = time.perf_counter()
@@ -298,5 +307,6 @@ def format_table(results: list[CheckResult]) -> str:
     rows = [(r.identity, r.equation, r.configuration, r.method, f"{r.residual:.2e}", r.expected,
              "PASS" if r.passed else "FAIL") for r in results]
     widths = [min(max(len(str(x[i])) for x in [head] + rows), 72) for i in range(len(head))]
-    line = lambda cells: "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths))
+    def line(cells: Sequence[object]) -> str:
+        return "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths))
     return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])
