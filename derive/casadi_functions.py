@@ -6,11 +6,14 @@ sorted order, so the SX graph, and with it the generated C, does not depend on h
 """
 from __future__ import annotations
 
+from typing import Callable, Iterable
+
 import casadi as ca
 import symengine as se
 
 from .layout import symbol_inputs
 from .model import Model
+from .symbols import NU
 from . import robot
 
 
@@ -58,7 +61,7 @@ class Translator:
             return ca.power(self(base), self(exp))
         raise TypeError(f"cannot translate {type(e).__name__}: {e}")
 
-    def matrix(self, m, rows: int, cols: int) -> ca.SX:
+    def matrix(self, m: Iterable[se.Basic], rows: int, cols: int) -> ca.SX:
         """Dense SX from a row-major sequence, structural zeros kept as zeros (sparse)."""
         out = ca.SX(rows, cols)
         vals = list(m)
@@ -73,10 +76,10 @@ class Translator:
 class Inputs:
     """The CasADi input symbols shared by all functions of one configuration."""
 
-    def __init__(self, m: Model):
+    def __init__(self, m: Model, n_joints: int):
         n, p = m.n_points, m.p
         self.R_r, self.x_r = ca.SX.sym("R_r", 3, 3), ca.SX.sym("x_r", 3)
-        self.J_r, self.u = ca.SX.sym("J_r", 6, 6), ca.SX.sym("u", 6)
+        self.J_r, self.u = ca.SX.sym("J_r", 6, n_joints), ca.SX.sym("u", n_joints)
         self.p, self.p_d, self.p_hat = (ca.SX.sym(s, 2 * n) for s in ("p", "p_d", "p_hat"))
         self.Theta, self.Theta_hat = ca.SX.sym("Theta", p), ca.SX.sym("Theta_hat", p)
         self.k = ca.SX.sym("k")
@@ -88,20 +91,24 @@ class Inputs:
         inputs = {"x_r": self.x_r, "p_c": self.p_c, "R_r": self.R_r, "R_c": self.R_c,
                   "A_bar": self.A_bar, "x_p": self.x_p, "p": self.p, "p_d": self.p_d,
                   "p_hat": self.p_hat, "nu": nu, "Theta": theta}
-        return {name: inputs[inp][idx if len(idx) == 2 else idx[0]]
-                for name, (inp, idx) in symbol_inputs(m.n_points, m.p).items()
-                if inputs[inp] is not None}
+        out: dict[str, ca.SX] = {}
+        for name, (inp, idx) in symbol_inputs(m.n_points, m.p).items():
+            source = inputs[inp]
+            if source is not None:
+                out[name] = source[idx if len(idx) == 2 else idx[0]]
+        return out
 
 
-def build(m: Model) -> dict[str, ca.Function]:
-    """All CasADi functions of one configuration (dense outputs), plus the sparse core."""
-    I = Inputs(m)
+def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
+    """All CasADi functions of one configuration for an ``n_joints`` arm (J_r 6×n, u n; dense
+    outputs), plus the sparse core."""
+    I = Inputs(m, n_joints)
     n, p = m.n_points, m.p
     nu = ca.mtimes(I.J_r, I.u)
-    zero_nu = ca.SX.zeros(6)
+    zero_nu = ca.SX.zeros(NU)
     theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
 
-    def tr(nu_expr, theta=None) -> Translator:
+    def tr(nu_expr: ca.SX, theta: ca.SX | None = None) -> Translator:
         return Translator(I.table(m, nu_expr, theta))
 
     f: dict[str, ca.Function] = {}
@@ -134,7 +141,7 @@ def build(m: Model) -> dict[str, ca.Function]:
                                   [ca.densify(W3), ca.densify(Wbar)],
                                   ["R_r", "x_r", "J_r", "u", "p", "p_d", "p_hat"], ["W3", "Wbar"])
 
-    Pi_nu = tr(zero_nu, I.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, 6)
+    Pi_nu = tr(zero_nu, I.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, NU)
     Pi = ca.mtimes(Pi_nu, I.J_r)
     f["Pi"] = ca.Function("Pi", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta], [ca.densify(Pi)],
                           ["R_r", "x_r", "J_r", "p", "p_d", "Theta"], ["Pi"])
@@ -159,14 +166,14 @@ def build(m: Model) -> dict[str, ca.Function]:
     return f
 
 
-def interaction(m: Model, I: Inputs, tr) -> ca.SX:
+def interaction(m: Model, I: Inputs, tr: Callable[..., Translator]) -> ca.SX:
     """L(Θ) with ṗ = L u (eqs. 8, 18): rows of Model.interaction_nu divided by the depths."""
     G, depths = m.interaction_nu(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
-    T = tr(ca.SX.zeros(6), I.Theta)
-    Lnu = T.matrix(G, 2 * m.n_points, 6)
+    T = tr(ca.SX.zeros(NU), I.Theta)
+    Lnu = T.matrix(G, 2 * m.n_points, NU)
     zz = T.matrix(depths, 2 * m.n_points, 1)
-    return ca.mtimes(Lnu / ca.repmat(zz, 1, 6), I.J_r)
+    return ca.mtimes(Lnu / ca.repmat(zz, 1, NU), I.J_r)
 
 
-def robot_functions() -> dict[str, ca.Function]:
-    return robot.functions()
+def robot_functions(n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
+    return robot.functions(n_joints)

@@ -5,6 +5,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from vsgen.errors import BackendError, ProvenanceError
 
@@ -13,7 +14,7 @@ GENERATED = Path(__file__).resolve().parent.parent.parent / "generated"
 
 def generated_dir() -> Path:
     try:
-        import vsgen.generated as g
+        import vsgen.generated as g  # type: ignore[import-not-found, unused-ignore]  # (mypy does not follow the editable install's import hook)
         return Path(g.__file__).parent
     except ImportError:  # pragma: no cover
         return GENERATED
@@ -37,14 +38,26 @@ class Layout:
 @dataclass(frozen=True)
 class Manifest:
     root: Path
-    data: dict
+    data: dict[str, Any]
 
     @property
-    def configurations(self) -> dict:
-        return self.data["configurations"]
+    def configurations(self) -> dict[str, Any]:
+        configurations: dict[str, Any] = self.data["configurations"]
+        return configurations
 
-    def config(self, name: str) -> dict:
-        return self.configurations[name]
+    def config(self, name: str) -> dict[str, Any]:
+        spec: dict[str, Any] = self.configurations[name]
+        return spec
+
+    @property
+    def n_joints(self) -> int:
+        """The joints of the arm the tree's code is for (J_r 6×n, u and q n entries)."""
+        return int(self.data["n_joints"])
+
+    @property
+    def n_points(self) -> int:
+        """The feature points the tree's code is for."""
+        return int(self.data["n_points"])
 
     @property
     def sha256(self) -> str:
@@ -96,6 +109,10 @@ def load_manifest(root: Path | None = None) -> Manifest:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise BackendError(f"{path} is not valid JSON ({exc}); regenerate with `vsgen derive`") from None
+    for key in ("n_joints", "n_points"):
+        if not isinstance(data.get(key), int):
+            raise BackendError(f"{path} has no '{key}' (derived by an older vsgen): run "
+                               f"`vsgen derive` to regenerate {root}")
     for name, c in data.get("configurations", {}).items():
         for fn, spec in c["functions"].items():
             if not (root / name / spec["file"]).exists():
