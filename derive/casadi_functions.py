@@ -2,7 +2,7 @@
 
 SymEngine expressions are translated node by node into CasADi SX (Add/Mul arguments in a
 sorted order, so the SX graph, and with it the generated C, does not depend on hashing).
-ν = J_r u is formed inside the functions, so R_r, x_r, J_r stay inputs (NOTES §1).
+ν = J_r u is formed inside the functions, so R_r, x_r, J_r stay inputs (docs/conventions.md#frames-and-jacobian).
 """
 from __future__ import annotations
 

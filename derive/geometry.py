@@ -2,7 +2,7 @@
 
 Everything else (rates, B1, C1, Π, W1/W2/W3, Θ, F1) is computed from ``mbar`` by the engine.
 Each configuration also carries the closed forms of ṁ̄_i the paper printed and the corrected
-one, used only by verification to show the erratum (NOTES §2.1), never by the derivation.
+one, used only by verification to show the erratum (docs/errata-background.md#erratum-1), never by the derivation.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ class Configuration:
     mbar: MbarFn                     # (R_c, R_r, x_r, p_c, x_i) -> m̄_i
     roles: dict[str, str]            # what p_c and x_p mean in this configuration
     printed_rate: RateFn | None      # the paper's ṁ̄_i as printed, (R_c, R_r, x_r, x_i, p_c, ν)
-    corrected_rate: RateFn           # the corrected closed form (NOTES §2.1 / §1)
+    corrected_rate: RateFn           # the corrected closed form (docs/errata-background.md#erratum-1)
 
 
 def _in_hand_mbar(R_c: Vec, R_r: Vec, x_r: Vec, p_c: Vec, x_i: Vec) -> Vec:
@@ -56,7 +56,7 @@ def _fixed_mbar(R_c: Vec, R_r: Vec, x_r: Vec, p_c: Vec, x_i: Vec) -> Vec:
 
 
 def _fixed_corrected(R_c: Vec, R_r: Vec, x_r: Vec, x_i: Vec, p_c: Vec, nu: Vec) -> Vec:
-    """ṁ̄_i = R_c [I, −S(R_r s_i)] J_r u (NOTES §1)."""
+    """ṁ̄_i = R_c [I, −S(R_r s_i)] J_r u (docs/conventions.md#fixed-camera)."""
     return R_c * _hstack(se.eye(3), -skew(R_r * x_i)) * nu
 
 

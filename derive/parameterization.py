@@ -4,7 +4,7 @@ stacked Θ with the parameters shared by all points merged (Remark 5).
 The numerator rows Ā m̄_i and the depth rows z_i are expanded and split into monomials of
 the unknown constants times coefficients in the measured signals. Monomials whose
 coefficient columns are identical over every row are merged into one parameter; that is
-how M = Ā R_c, c = r_c3 and the inner products m1·p_c, m2·p_c, c·p_c arise (NOTES §3),
+how M = Ā R_c, c = r_c3 and the inner products m1·p_c, m2·p_c, c·p_c arise (docs/parameterization.md#theta),
 without being typed in.
 """
 from __future__ import annotations

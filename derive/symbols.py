@@ -43,7 +43,7 @@ def expand_matrix(m: se.DenseMatrix) -> se.DenseMatrix:
 
 
 class Signals:
-    """The measured signals (Remark 2) and the motion ν = J_r u = [v; ω] (NOTES §1)."""
+    """The measured signals (Remark 2) and the motion ν = J_r u = [v; ω] (docs/conventions.md#frames-and-jacobian)."""
 
     def __init__(self, n_points: int):
         self.R_r = matrix("Rr", 3, 3)
