@@ -6,15 +6,15 @@ sorted order, so the SX graph, and with it the generated C, does not depend on h
 """
 from __future__ import annotations
 
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import casadi as ca
 import symengine as se
 
+from . import robot
 from .layout import symbol_inputs
 from .model import Model
 from .symbols import NU
-from . import robot
 
 
 class Translator:
@@ -102,77 +102,77 @@ class Inputs:
 def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
     """All CasADi functions of one configuration for an ``n_joints`` arm (J_r 6×n, u n; dense
     outputs), plus the sparse core."""
-    I = Inputs(m, n_joints)
+    sym = Inputs(m, n_joints)
     n, p = m.n_points, m.p
-    nu = ca.mtimes(I.J_r, I.u)
+    nu = ca.mtimes(sym.J_r, sym.u)
     zero_nu = ca.SX.zeros(NU)
     theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
 
     def tr(nu_expr: ca.SX, theta: ca.SX | None = None) -> Translator:
-        return Translator(I.table(m, nu_expr, theta))
+        return Translator(sym.table(m, nu_expr, theta))
 
     f: dict[str, ca.Function] = {}
     T = tr(zero_nu)
-    f["theta"] = ca.Function("theta", [I.A_bar, I.R_c, I.p_c, I.x_p],
+    f["theta"] = ca.Function("theta", [sym.A_bar, sym.R_c, sym.p_c, sym.x_p],
                              [ca.densify(T.matrix(m.param.theta(), p, 1))],
                              ["A_bar", "R_c", "p_c", "x_p"], ["Theta"])
     num = T.matrix([v for blk in m.numerators for v in blk], 2 * n, 1)
     z = T.matrix(m.z, n, 1)
     pix = num / ca.repmat(z, 1, 1)[[i // 2 for i in range(2 * n)]]
-    f["pixels"] = ca.Function("pixels", [I.A_bar, I.R_c, I.p_c, I.x_p, I.R_r, I.x_r],
+    f["pixels"] = ca.Function("pixels", [sym.A_bar, sym.R_c, sym.p_c, sym.x_p, sym.R_r, sym.x_r],
                               [ca.densify(pix), ca.densify(z)],
                               ["A_bar", "R_c", "p_c", "x_p", "R_r", "x_r"], ["p", "z"])
 
-    Tth = tr(zero_nu, I.Theta)
+    Tth = tr(zero_nu, sym.Theta)
     N = Tth.matrix(m.param.N, 2 * n, p)
     Zd = Tth.matrix(m.param.Zd, n, p)
-    n_hat = ca.mtimes(N, I.Theta)
-    z_hat = ca.mtimes(Zd, I.Theta)
+    n_hat = ca.mtimes(N, sym.Theta)
+    z_hat = ca.mtimes(Zd, sym.Theta)
     p_hat = n_hat / z_hat[[i // 2 for i in range(2 * n)]]
-    f["predict"] = ca.Function("predict", [I.R_r, I.x_r, I.Theta], [ca.densify(p_hat), ca.densify(z_hat)],
+    f["predict"] = ca.Function("predict", [sym.R_r, sym.x_r, sym.Theta], [ca.densify(p_hat), ca.densify(z_hat)],
                                ["R_r", "x_r", "Theta"], ["p_hat", "z_hat"])
-    f["depth_regressor"] = ca.Function("depth_regressor", [I.R_r, I.x_r], [ca.densify(Zd)],
+    f["depth_regressor"] = ca.Function("depth_regressor", [sym.R_r, sym.x_r], [ca.densify(Zd)],
                                        ["R_r", "x_r"], ["Zd"])
 
     Tnu = tr(nu)
     W3 = Tnu.matrix(m.W3, 2 * n, p)
     Wbar = Tnu.matrix(m.Wbar, 2 * n, p)
-    f["regressors"] = ca.Function("regressors", [I.R_r, I.x_r, I.J_r, I.u, I.p, I.p_d, I.p_hat],
+    f["regressors"] = ca.Function("regressors", [sym.R_r, sym.x_r, sym.J_r, sym.u, sym.p, sym.p_d, sym.p_hat],
                                   [ca.densify(W3), ca.densify(Wbar)],
                                   ["R_r", "x_r", "J_r", "u", "p", "p_d", "p_hat"], ["W3", "Wbar"])
 
-    Pi_nu = tr(zero_nu, I.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, NU)
-    Pi = ca.mtimes(Pi_nu, I.J_r)
-    f["Pi"] = ca.Function("Pi", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta], [ca.densify(Pi)],
+    Pi_nu = tr(zero_nu, sym.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, NU)
+    Pi = ca.mtimes(Pi_nu, sym.J_r)
+    f["Pi"] = ca.Function("Pi", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.p_d, sym.Theta], [ca.densify(Pi)],
                           ["R_r", "x_r", "J_r", "p", "p_d", "Theta"], ["Pi"])
-    e = I.p - I.p_d
-    Pi_hat = ca.substitute(Pi, I.Theta, I.Theta_hat)
-    u_ctl = -I.k * ca.mtimes(Pi_hat.T, e)
-    f["control"] = ca.Function("control", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta_hat, I.k],
+    e = sym.p - sym.p_d
+    Pi_hat = ca.substitute(Pi, sym.Theta, sym.Theta_hat)
+    u_ctl = -sym.k * ca.mtimes(Pi_hat.T, e)
+    f["control"] = ca.Function("control", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.p_d, sym.Theta_hat, sym.k],
                                [ca.densify(u_ctl)], ["R_r", "x_r", "J_r", "p", "p_d", "Theta_hat", "k"], ["u"])
-    L = interaction(m, I, tr)
-    f["interaction"] = ca.Function("interaction", [I.R_r, I.x_r, I.J_r, I.p, I.Theta], [ca.densify(L)],
+    L = interaction(m, sym, tr)
+    f["interaction"] = ca.Function("interaction", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.Theta], [ca.densify(L)],
                                    ["R_r", "x_r", "J_r", "p", "Theta"], ["L"])
 
     # the core of one controller step for the C kernel: sparse regressors at the computed u
-    zh_core = ca.substitute(z_hat, I.Theta, I.Theta_hat)
-    ph_core = ca.substitute(p_hat, I.Theta, I.Theta_hat)
-    W3_core = ca.substitute(W3, I.u, u_ctl)
-    Wbar_core = ca.substitute(Wbar, I.p_hat, ph_core)
-    f["core"] = ca.Function("core", [I.R_r, I.x_r, I.J_r, I.p, I.p_d, I.Theta_hat, I.k],
+    zh_core = ca.substitute(z_hat, sym.Theta, sym.Theta_hat)
+    ph_core = ca.substitute(p_hat, sym.Theta, sym.Theta_hat)
+    W3_core = ca.substitute(W3, sym.u, u_ctl)
+    Wbar_core = ca.substitute(Wbar, sym.p_hat, ph_core)
+    f["core"] = ca.Function("core", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.p_d, sym.Theta_hat, sym.k],
                             [u_ctl, ph_core, zh_core, W3_core, Wbar_core, Zd],
                             ["R_r", "x_r", "J_r", "p", "p_d", "Theta_hat", "k"],
                             ["u", "p_hat", "z_hat", "W3", "Wbar", "Zd"])
     return f
 
 
-def interaction(m: Model, I: Inputs, tr: Callable[..., Translator]) -> ca.SX:
+def interaction(m: Model, sym: Inputs, tr: Callable[..., Translator]) -> ca.SX:
     """L(Θ) with ṗ = L u (eqs. 8, 18): rows of Model.interaction_nu divided by the depths."""
     G, depths = m.interaction_nu(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
-    T = tr(ca.SX.zeros(NU), I.Theta)
+    T = tr(ca.SX.zeros(NU), sym.Theta)
     Lnu = T.matrix(G, 2 * m.n_points, NU)
     zz = T.matrix(depths, 2 * m.n_points, 1)
-    return ca.mtimes(Lnu / ca.repmat(zz, 1, NU), I.J_r)
+    return ca.mtimes(Lnu / ca.repmat(zz, 1, NU), sym.J_r)
 
 
 def robot_functions(n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:

@@ -14,9 +14,10 @@ import os
 import shutil
 import sys
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from string import Template
-from typing import Any, Iterable
+from typing import Any
 
 import casadi as ca
 import symengine as se
@@ -244,7 +245,7 @@ MAX_CHECK_LINES = 50
 
 def _first_difference(old: bytes, new: bytes) -> str:
     """Where two files first differ: a line number for multi-line text, else a byte offset."""
-    offset = next((i for i, (x, y) in enumerate(zip(old, new)) if x != y), min(len(old), len(new)))
+    offset = next((i for i, (x, y) in enumerate(zip(old, new, strict=False)) if x != y), min(len(old), len(new)))
     if old.count(b"\n") > 1 and new.count(b"\n") > 1:
         line = old[:offset].count(b"\n") + 1
         return f"first difference at line {line}"

@@ -6,8 +6,9 @@ one, used only by verification to show the erratum (docs/errata-background.md#er
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, TypeAlias
+from typing import TypeAlias
 
 import symengine as se
 

@@ -8,8 +8,9 @@ an entry of ``cleared`` may be a pair (a, b) of unexpanded sides, proved by expa
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 import symengine as se
 
@@ -33,11 +34,11 @@ def clear_affine(expr: se.Basic, p_syms: list[se.Basic], numerators: list[se.Bas
                  den: se.Basic) -> se.Basic:
     """den · expr with p_k = numerators_k / den, for expr affine in the p_k (no division)."""
     grads = [se.diff(expr, p) for p in p_syms]
-    for p, g in zip(p_syms, grads):
+    for p, g in zip(p_syms, grads, strict=False):
         if se.diff(g, p) != 0:
             raise ValueError(f"{expr} is not affine in {p}")
     base = expr.subs({p: 0 for p in p_syms})
-    return se.expand(den * base + sum((nk * g for nk, g in zip(numerators, grads)), se.Integer(0)))
+    return se.expand(den * base + sum((nk * g for nk, g in zip(numerators, grads, strict=False)), se.Integer(0)))
 
 
 def _flat(ms: Iterable[Any]) -> list[Any]:
@@ -60,13 +61,13 @@ def identities(m: Model) -> list[Identity]:
                  for pt in x.points]
     out.append(Identity("rate", "dm̄_i/dt = corrected closed form", "(10)",
                         _flat(m.mbar_dot), _flat(corrected),
-                        _flat([a - b for a, b in zip(m.mbar_dot, corrected)])))
+                        _flat([a - b for a, b in zip(m.mbar_dot, corrected, strict=False)])))
     if cfg.printed_rate is not None:
         printed = [cfg.printed_rate(x.R_c, s.R_r, s.x_r, pt, x.p_c, s.nu) for pt in x.points]
         out.append(Identity("rate_printed", "dm̄_i/dt = (10) as printed, base-frame J_r", "(10)",
                             _flat(m.mbar_dot), _flat(printed), None, holds=False, erratum=1))
         nu_e = se.DenseMatrix(6, 1, list(s.R_r.T * s.v) + list(s.R_r.T * s.omega))
-        sub_e = dict(zip(list(s.nu), list(nu_e)))
+        sub_e = dict(zip(list(s.nu), list(nu_e), strict=False))
         printed_e = [p.subs(sub_e) for p in printed]
         out.append(Identity("rate_printed_ee", "dm̄_i/dt = (10) as printed, EE-frame J_e", "(10)",
                             _flat(m.mbar_dot), _flat(printed_e), None, holds=False, erratum=1))
@@ -100,7 +101,7 @@ def identities(m: Model) -> list[Identity]:
     zdot_e = [m.z_dot[r // 2] * m.e[r] for r in range(2 * n)]
     E1C1nu = list(expand_matrix(m.E1 * m.C1 * s.nu))
     out.append(Identity("E1C1", "Ż e = E1 C1 J_r u", "(53)-(56)", zdot_e, E1C1nu,
-                        [se.expand(a - b) for a, b in zip(zdot_e, E1C1nu)]))
+                        [se.expand(a - b) for a, b in zip(zdot_e, E1C1nu, strict=False)]))
 
     # (20), (57): Z ė + ½ Ż e = Π u with Π = (B1 + ½ E1 C1) J_r
     lhs20 = [zedot[r] + zdot_e[r] / 2 for r in range(2 * n)]
@@ -118,11 +119,11 @@ def identities(m: Model) -> list[Identity]:
     W3theta = list(expand_matrix(m.W3 * theta))
     # unexpanded sides, so that each engine does the expansion of its own proof
     out.append(Identity("W3", "Π u = W3 Θ", "(21)", list(m.Pi_u), W3theta,
-                        list(zip(m.Pi_nu * s.nu, m.W3 * theta))))
+                        list(zip(m.Pi_nu * s.nu, m.W3 * theta, strict=False))))
     Pi_of = m.Pi_nu_of(theta)
     out.append(Identity("Pi_from_theta", "Π(Θ) built from W3 column by column equals Π", "(22), (57)",
                         list(m.Pi_nu), list(Pi_of),
-                        [se.expand(a - b) for a, b in zip(m.Pi_nu, Pi_of)]))
+                        [se.expand(a - b) for a, b in zip(m.Pi_nu, Pi_of, strict=False)]))
 
     # (33) and (35)
     z_param = [se.expand((par.W2(i) * par.select(theta, par.theta2[i]))[0]) for i in range(n)]
@@ -150,7 +151,7 @@ def identities(m: Model) -> list[Identity]:
             continue
         kron_l += [W1[a, c] for a in range(2) for c in range(2 * r2)]
         kron_r += [W2[0, c % r2] if c // r2 == a else se.Integer(0) for a in range(2) for c in range(2 * r2)]
-    kron = [se.expand(a - b) for a, b in zip(kron_l, kron_r)]
+    kron = [se.expand(a - b) for a, b in zip(kron_l, kron_r, strict=False)]
     out.append(Identity("kron", "W1 = I₂ ⊗ W2 for every point", "(32)", kron_l, kron_r, kron))
 
     # (43) with the corrected (38)
@@ -189,7 +190,7 @@ def identities(m: Model) -> list[Identity]:
     Pi_p = m.Pi_nu_of(th)
     sign = ([se.expand(nh_n[i][a] * zh[i] - nh[i][a] * zh_n[i]) for i in range(n) for a in range(2)]
             + [se.expand(zh_n[i] + zh[i]) for i in range(n)]
-            + [se.expand(a + b) for a, b in zip(Pi_n, Pi_p)])
+            + [se.expand(a + b) for a, b in zip(Pi_n, Pi_p, strict=False)])
     lhs_sign = ([nh_n[i][a] / zh_n[i] for i in range(n) for a in range(2)] + [-z for z in zh_n]
                 + [-v for v in Pi_n])
     rhs_sign = [nh[i][a] / zh[i] for i in range(n) for a in range(2)] + list(zh) + list(Pi_p)

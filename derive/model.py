@@ -1,7 +1,8 @@
 """The paper's matrices for one configuration, computed from its geometry.
 
 Equation numbers refer to the paper. R_r, x_r and the motion ν = J_r u stay inputs; every
-rate is a time derivative along dR_r/dt = S(ω) R_r, dx_r/dt = v (base-frame J_r, docs/conventions.md#frames-and-jacobian).
+rate is a time derivative along dR_r/dt = S(ω) R_r, dx_r/dt = v (base-frame J_r,
+docs/conventions.md#frames-and-jacobian).
 """
 from __future__ import annotations
 

@@ -10,7 +10,6 @@ without being typed in.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
 from typing import Any
 
 import symengine as se
@@ -161,7 +160,7 @@ def parameterize(numerators: list[se.DenseMatrix], depths: list[se.Basic],
         merged.setdefault(key, []).append(mono)
 
     drafts = []
-    for key, monos in merged.items():
+    for monos in merged.values():
         monos = sorted(monos, key=str)
         col = columns[monos[0]]
         row_ids = sorted(col)

@@ -5,7 +5,8 @@ sampled Θ̂ by eq. (36), so every identity that needs consistency gets it.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import symengine as se

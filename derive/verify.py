@@ -7,8 +7,9 @@ form is refuted by a large residual.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import symengine as se
@@ -16,7 +17,8 @@ import symengine as se
 from .geometry import CONFIGURATIONS
 from .identities import Identity, identities
 from .model import Model
-from .robot import N_JOINTS, PUMA560, dh_chain, functions as robot_functions, random_chain
+from .robot import N_JOINTS, PUMA560, dh_chain, random_chain
+from .robot import functions as robot_functions
 from .sampling import Evaluator, sample_state
 
 NUMERIC_TOL = 1e-10
@@ -308,5 +310,5 @@ def format_table(results: list[CheckResult]) -> str:
              "PASS" if r.passed else "FAIL") for r in results]
     widths = [min(max(len(str(x[i])) for x in [head] + rows), 72) for i in range(len(head))]
     def line(cells: Sequence[object]) -> str:
-        return "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths))
+        return "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths, strict=False))
     return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])

@@ -55,4 +55,4 @@ def _construct(manifest: Manifest, configuration: str, backend: str,
     raise AssertionError(backend)  # pragma: no cover (checked above)
 
 
-__all__ = ["load_backend", "Backend", "BackendError", "ClosedLoopState", "Manifest", "BACKENDS"]
+__all__ = ["load_manifest", "load_backend", "Backend", "BackendError", "ClosedLoopState", "Manifest", "BACKENDS"]

@@ -8,18 +8,19 @@ BackendError naming the function, the input and the expected shape.
 from __future__ import annotations
 
 import platform
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
-from typing import TYPE_CHECKING, Any, Callable, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vsgen.errors import BackendError as BackendError  # re-exported for the backends
+
 from ..model.kinematics import DH, Chain, chain_of
 
 if TYPE_CHECKING:
-    from .closed_loop import PythonClosedLoop
     from .manifest import Manifest
 
 Arm = DH | Chain
@@ -73,12 +74,12 @@ class ClosedLoopState:
     def s(self) -> float:
         return float(self.x[-1])
 
-    def copy(self) -> "ClosedLoopState":
+    def copy(self) -> ClosedLoopState:
         return ClosedLoopState(self.x.copy(), self.p)
 
     @classmethod
     def initial(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
-                theta: ArrayLike | None = None) -> "ClosedLoopState":
+                theta: ArrayLike | None = None) -> ClosedLoopState:
         """The state at t = 0; s = Θ̃ᵀΓ⁻¹Θ̃ with Γ⁻¹ exact when Γ is diagonal."""
         G = np.asarray(Gamma, float)
         s = float("nan")
@@ -93,7 +94,7 @@ class ClosedLoopState:
 
     @classmethod
     def pack(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
-             s: float) -> "ClosedLoopState":
+             s: float) -> ClosedLoopState:
         p = np.asarray(theta_hat).size
         x = np.concatenate([np.asarray(q, float), np.asarray(theta_hat, float),
                             np.asarray(Gamma, float).ravel(order="F"), [float(s)]])
@@ -192,7 +193,7 @@ class Backend:
         names = [i["name"] for i in sig["inputs"]]
         if len(args) > len(names):
             raise BackendError(f"{fn}: takes {len(names)} inputs ({', '.join(names)}), got {len(args)}")
-        values = dict(zip(names, args))
+        values = dict(zip(names, args, strict=False))
         for k, v in kwargs.items():
             if k not in names:
                 raise BackendError(f"{fn}: unknown input '{k}'; inputs are {', '.join(names)}")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import ctypes as ct
 import hashlib
 import json
-
 from typing import Any
 
 import numpy as np
@@ -43,7 +42,7 @@ class _CFunction:
         self._iw, self._w = self.iw.ctypes.data_as(LP), _ptr(self.w)
 
     def __call__(self, *flat: Array) -> list[Array]:
-        for buf, a in zip(self.ins, flat):
+        for buf, a in zip(self.ins, flat, strict=False):
             buf[:] = a
         if self.f(self.arg, self.res, self._iw, self._w, 0) != 0:
             raise BackendError(f"generated function {self.name} returned an error")
@@ -96,7 +95,7 @@ class CBackend(Backend):
         def run(*arrays: Array) -> tuple[Array, ...]:
             res = f(*[a.ravel(order="F") for a in arrays])
             return tuple(r.reshape(o["shape"], order="F") if o["shape"][1] != 1 and o["dense"] else r
-                         for r, o in zip(res, outs))
+                         for r, o in zip(res, outs, strict=False))
         return run
 
     def _robot(self, fn: str) -> Fn:
@@ -112,7 +111,7 @@ class CBackend(Backend):
     def closed_loop(self, A_bar: ArrayLike, R_c: ArrayLike, p_c: ArrayLike,
                  x_p: ArrayLike, arm: Arm, p_d: ArrayLike, k: float, alpha: float,
                  epsilon: float, u_max: float, adapt: bool = True,
-                    theta: ArrayLike | None = None) -> "CClosedLoop":
+                    theta: ArrayLike | None = None) -> CClosedLoop:
         return CClosedLoop(self, A_bar, R_c, p_c, x_p, arm, p_d, k, alpha, epsilon, u_max, adapt,
                            theta)
 
@@ -198,7 +197,7 @@ class CClosedLoop:
         self.work = np.zeros(size)
         self.iwork = np.zeros(getattr(lib, f"{pre}_iwork_size")(), dtype=np.int64)
         self.layout = lay = KernelLayout(kern)
-        chain = dict(zip(("pre", "post", "offset"), chain_inputs(arm, be.n_joints)))
+        chain = dict(zip(("pre", "post", "offset"), chain_inputs(arm, be.n_joints), strict=False))
         self.params = lay.pack("params", {
             "A_bar": A_bar, "R_c": R_c, "p_c": p_c, "x_p": x_p, **chain, "p_d": p_d, "k": k, "alpha": alpha,
             "epsilon": epsilon, "u_max": u_max, "adapt": 1.0 if adapt else 0.0,

@@ -37,7 +37,7 @@ class CasadiBackend(Backend):
         def run(*arrays: Array) -> tuple[Array, ...]:
             out = f.call([ca.DM(a) for a in arrays])
             return tuple(np.array(o.full()).reshape(s) if s[1] != 1 else np.array(o.full()).ravel()
-                         for o, s in zip(out, shapes))
+                         for o, s in zip(out, shapes, strict=False))
         return run
 
     def _robot(self, fn: str) -> Fn:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from vsgen.derived import derived_dir
 from vsgen.errors import BackendError
+
 from .manifest import Manifest, generated_dir, load_manifest
 
 __all__ = ["find_manifest", "ensure_derived"]

@@ -106,7 +106,7 @@ def test_time_derivative_numeric_rotation():
 
 def _numeric(m: Model, R_c, R_r, x_r, p_c, pt, expr):
     vals = dict(zip(list(m.x.R_c) + list(m.s.R_r) + list(m.s.x_r) + list(m.x.p_c) + list(m.x.points[0]),
-                    list(R_c.ravel()) + list(R_r.ravel()) + list(x_r) + list(p_c) + list(pt)))
+                    list(R_c.ravel()) + list(R_r.ravel()) + list(x_r) + list(p_c) + list(pt), strict=False))
     return float(se.sympify(expr).subs(vals))
 
 

@@ -36,11 +36,11 @@ def random_unknowns(m: Model, rng):
     p_c = rng.normal(size=3)
     x_p = rng.normal(size=(3, m.n_points))
     vals = {}
-    for sym, v in zip(m.x.A_bar, A.ravel()):
+    for sym, v in zip(m.x.A_bar, A.ravel(), strict=False):
         vals[sym] = v
-    for sym, v in zip(m.x.R_c, R_c.ravel()):
+    for sym, v in zip(m.x.R_c, R_c.ravel(), strict=False):
         vals[sym] = v
-    for sym, v in zip(m.x.p_c, p_c):
+    for sym, v in zip(m.x.p_c, p_c, strict=False):
         vals[sym] = v
     for i, pt in enumerate(m.x.points):
         for k in range(3):
@@ -167,7 +167,7 @@ def test_theta_reproduces_numerators_and_depths(models, name):
     par = m.param
     rng = np.random.default_rng(11)
     vals, _ = random_unknowns(m, rng)
-    vals.update({s: v for s, v in zip(list(m.s.R_r) + list(m.s.x_r), rng.normal(size=12))})
+    vals.update({s: v for s, v in zip(list(m.s.R_r) + list(m.s.x_r), rng.normal(size=12), strict=False)})
     theta = se.DenseMatrix(m.p, 1, [se.sympify(e.expr).subs(vals) for e in par.entries])
     n = (par.N * theta).subs(vals)
     z = (par.Zd * theta).subs(vals)
@@ -196,7 +196,7 @@ def _in_hand(R_c, R_r, x_r, p_c, x_i):
 def test_non_polynomial_geometry_rejected(make, names):
     m = Model(_with_mbar(make), N_POINTS)
     with pytest.raises(DerivationError) as err:
-        m.param
+        _ = m.param
     msg = str(err.value)
     assert "not polynomial" in msg
     for n in names:
@@ -212,7 +212,7 @@ def test_non_polynomial_geometry_rejected(make, names):
 def test_non_separable_geometry_rejected(make, names):
     m = Model(_with_mbar(make), N_POINTS)
     with pytest.raises(DerivationError) as err:
-        m.param
+        _ = m.param
     msg = str(err.value)
     assert "cannot be separated" in msg
     for n in names:
@@ -223,4 +223,4 @@ def test_fixed_camera_non_separable_rejected():
     bad = _with_mbar(lambda R_c, R_r, x_r, p_c, x_i: FIXED_CAMERA.mbar(R_c, R_r, x_r, p_c, x_i)
                      * se.cos(p_c[2] * x_r[0]), FIXED_CAMERA)
     with pytest.raises(DerivationError, match="cannot be separated"):
-        Model(bad, N_POINTS).param
+        _ = Model(bad, N_POINTS).param

@@ -61,6 +61,7 @@ def find(rows, configuration, identity_part, method_part=""):
 
 # --- the command line ----------------------------------------------------------------------
 
+@pytest.mark.integration
 def test_cli_json_exit_code_and_keys(cli_run, rows):
     assert cli_run.returncode == 0
     assert "FAILED" not in cli_run.stderr
@@ -316,6 +317,7 @@ def test_erratum9_sign_branch_rows(rows, name):
 ARGS = ["--configuration", "camera_in_hand", "--states", "5"]
 
 
+@pytest.mark.integration
 def test_broken_identity_makes_verify_fail(monkeypatch, capsys):
     original = verify.identities
 
@@ -339,6 +341,7 @@ def test_broken_identity_makes_verify_fail(monkeypatch, capsys):
     assert all("Π u = W3 Θ" in line for line in failed), err
 
 
+@pytest.mark.integration
 def test_dropped_W3_column_makes_verify_fail(monkeypatch, capsys):
     original = Model.W3.func
 
@@ -360,6 +363,7 @@ def test_dropped_W3_column_makes_verify_fail(monkeypatch, capsys):
 
 # --- SymPy as the reference engine ---------------------------------------------------------
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name, keys", [("camera_in_hand", ["W3", "z", "B1", "ptilde"]),
                                          ("fixed_camera", ["W3", "z"])])
 def test_sympy_proofs_agree_with_symengine(idents, name, keys):
@@ -388,6 +392,7 @@ def _sym_vector(names):
     return sp.Matrix([sp.Symbol(s) for s in names])
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_sympy_reference_rebuild_of_21_and_33(models, name):
     """(21) and (33) proved in SymPy from the geometry alone: Πu = Ā_ei ṁ̄_i + ½ż_i e_i rebuilt

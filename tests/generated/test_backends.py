@@ -114,12 +114,12 @@ def sample_inputs(ref: Reference, rng, count: int) -> list[dict]:
                           "p_hat": np.zeros(2 * n), "Theta": np.zeros(p)})
         V = np.array([ref.vector(d) for d in batch])
         z, pix, theta = ref("z", V), ref("p", V), ref("Theta", V)
-        for d, zz, pp, th in zip(batch, z, pix, theta):
+        for d, zz, pp, th in zip(batch, z, pix, theta, strict=False):
             d["p"], d["z"], d["theta_true"] = pp, zz, th
             d["Theta"] = th * (1 + 0.2 * rng.normal(size=p))
         V = np.array([ref.vector(d) for d in batch])
         ph, zh = ref("p_hat", V), ref("z_hat", V)
-        for d, a, b in zip(batch, ph, zh):
+        for d, a, b in zip(batch, ph, zh, strict=False):
             if min(np.min(np.abs(d["z"])), np.min(np.abs(b))) >= 0.1 and len(out) < count:
                 d["p_hat"], d["z_hat"] = a, b
                 out.append(d)
@@ -132,19 +132,21 @@ def expected(ref: Reference, fn: str, samples: list[dict]) -> list[tuple[np.ndar
     if fn == "theta":
         return [(t,) for t in ref("Theta", V)]
     if fn == "pixels":
-        return list(zip(ref("p", V), ref("z", V)))
+        return list(zip(ref("p", V), ref("z", V), strict=False))
     if fn == "predict":
-        return list(zip(ref("p_hat", V), ref("z_hat", V)))
+        return list(zip(ref("p_hat", V), ref("z_hat", V), strict=False))
     if fn == "depth_regressor":
         return [(z,) for z in ref("Zd", V)]
     if fn == "regressors":
-        return list(zip(ref("W3", V), ref("Wbar", V)))
+        return list(zip(ref("W3", V), ref("Wbar", V), strict=False))
     if fn == "Pi":
-        return [(P @ d["J_r"],) for P, d in zip(ref("Pi_nu", V), samples)]
+        return [(P @ d["J_r"],) for P, d in zip(ref("Pi_nu", V), samples, strict=False)]
     if fn == "control":
-        return [(-d["k"] * (P @ d["J_r"]).T @ (d["p"] - d["p_d"]),) for P, d in zip(ref("Pi_nu", V), samples)]
+        return [(-d["k"] * (P @ d["J_r"]).T @ (d["p"] - d["p_d"]),)
+                for P, d in zip(ref("Pi_nu", V), samples, strict=False)]
     if fn == "interaction":
-        return [((G / dep[:, None]) @ d["J_r"],) for G, dep, d in zip(ref("G", V), ref("depths", V), samples)]
+        return [((G / dep[:, None]) @ d["J_r"],)
+                for G, dep, d in zip(ref("G", V), ref("depths", V), samples, strict=False)]
     raise KeyError(fn)
 
 
@@ -204,12 +206,12 @@ def test_samples_are_varied(samples, refs):
 def test_function_agrees_across_backends_and_derivation(backends, refs, samples, cfg, fn):
     want = expected(refs[cfg], fn, samples[cfg])
     worst = {b: 0.0 for b in BACKENDS}
-    for d, ref_out in zip(samples[cfg], want):
+    for d, ref_out in zip(samples[cfg], want, strict=False):
         for b in BACKENDS:
             be = backends[cfg][b]
             got = be.call(fn, **args_of(be, fn, d))
             assert len(got) == len(ref_out), (b, fn)
-            for g, w in zip(got, ref_out):
+            for g, w in zip(got, ref_out, strict=False):
                 assert np.all(np.isfinite(g)), (b, fn)
                 worst[b] = max(worst[b], rel_err(g, w))
     assert max(worst.values()) <= TOL, f"{cfg}.{fn}: worst relative error per backend {worst}"
@@ -239,7 +241,7 @@ def test_derivation_identities_at_the_true_theta(backends, refs, samples, cfg):
     ss = samples[cfg][:25]
     V = np.array([ref.vector(d) for d in ss])
     Pi_phys = ref("Pi_nu_physical", V)
-    for d, Pp in zip(ss, Pi_phys):
+    for d, Pp in zip(ss, Pi_phys, strict=False):
         th, n = d["theta_true"], be.n_points
         R_r, x_r, J_r = d["R_r"], d["x_r"], d["J_r"]
         p_hat, z_hat = be.predict(R_r, x_r, th)
@@ -458,6 +460,7 @@ def test_no_compiler_suggests_casadi(monkeypatch, tmp_path):
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
 
 
+@pytest.mark.integration
 def test_compiler_failure_reports_compiler_output(monkeypatch, tmp_path, tree_copy):
     monkeypatch.setenv("VSGEN_CACHE", str(tmp_path / "cache"))
     src = tree_copy / "fixed_camera" / "vsgen_fixed_camera_functions.c"
@@ -475,6 +478,7 @@ def test_compiler_failure_reports_compiler_output(monkeypatch, tmp_path, tree_co
     assert leftovers == [], f"a failed build left {leftovers}"   # the lock file holds no result
 
 
+@pytest.mark.integration
 def test_cache_is_reused_and_keyed_by_content(monkeypatch, session_cache, tree_copy):
     monkeypatch.setenv("VSGEN_CACHE", str(session_cache))
     compiles: list[list[str]] = []
@@ -509,6 +513,7 @@ def test_cache_is_reused_and_keyed_by_content(monkeypatch, session_cache, tree_c
     assert path.stat().st_mtime_ns == stat.st_mtime_ns
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("backend", ["c", "casadi"])
 @pytest.mark.parametrize("eps_shift", [None, 0.05])
 def test_integrated_s_equals_theta_tilde_gamma_inverse_theta_tilde(backends, backend, eps_shift):
@@ -535,6 +540,7 @@ def test_integrated_s_equals_theta_tilde_gamma_inverse_theta_tilde(backends, bac
     assert (projected > 0) == (eps_shift is not None)
 
 
+@pytest.mark.integration
 def test_cached_library_is_used_without_a_compiler(monkeypatch, tmp_path):
     """Once built, a library for the same sources and flags loads on a machine with no compiler."""
     monkeypatch.setenv("VSGEN_CACHE", str(tmp_path / "cache"))

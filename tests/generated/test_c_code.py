@@ -36,7 +36,8 @@ DP = ct.POINTER(ct.c_double)
 LP = ct.POINTER(ct.c_longlong)
 N_RK4, N_EULER = 3, 1
 
-pytestmark = pytest.mark.skipif(shutil.which(CC) is None, reason=f"no C compiler '{CC}'")
+pytestmark = [pytest.mark.integration,
+              pytest.mark.skipif(shutil.which(CC) is None, reason=f"no C compiler '{CC}'")]
 
 
 # --- helpers -------------------------------------------------------------------------------

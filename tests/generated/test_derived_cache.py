@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-
 pytestmark = pytest.mark.integration
 NOTE = "deriving it once"
 
@@ -68,7 +67,7 @@ def test_six_points_two_concurrent_first_runs_both_succeed(tmp_path):
     case, cache = _toml(tmp_path, 6), tmp_path / "cache"
     runs = [_simulate(case, tmp_path / f"run{k}", cache) for k in range(2)]
     results = [r.communicate(timeout=900) for r in runs]
-    for r, (_, err) in zip(runs, results):
+    for r, (_, err) in zip(runs, results, strict=False):
         assert r.returncode == 0, err
     assert sum(NOTE in err for _, err in results) == 1        # derived once, the other waited
     (entry,) = _derived(cache)

@@ -55,8 +55,8 @@ def test_header_defines_and_manifest_come_from_the_table(cfg):
 
 
 def test_symbol_table_covers_every_model_symbol():
-    from vsgen.derive.model import Model
     from vsgen.derive.geometry import CONFIGURATIONS
+    from vsgen.derive.model import Model
     m = Model(CONFIGURATIONS["camera_in_hand"], 4)
     table = layout.symbol_inputs(4, m.p)
     syms = (list(m.x.all()) + list(m.s.R_r) + list(m.s.x_r) + list(m.s.nu) + list(m.s.p)
@@ -120,7 +120,7 @@ def test_permuted_layout_c_agrees_with_python(permuted_tree, tmp_path, monkeypat
                       (c_state.Gamma, py_state.Gamma), (c_run.x, py_run.x)):
         assert np.max(np.abs(got - want)) <= 1e-9 * np.max(np.abs(want))
     assert c_state.s == pytest.approx(py_state.s, rel=1e-9)
-    for a, b in zip(c_info, py_info):
+    for a, b in zip(c_info, py_info, strict=False):
         for key in ("u", "p", "z", "p_hat", "z_hat"):
             assert np.allclose(a[key], b[key], rtol=1e-9, atol=1e-12), key
         assert a["scale"] == pytest.approx(b["scale"], rel=1e-12)

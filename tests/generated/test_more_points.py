@@ -7,11 +7,13 @@ import sys
 import numpy as np
 import pytest
 
-from vsgen.runtime.model import kinematics
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends.c_backend import CBackend
 from vsgen.runtime.backends.casadi_backend import CasadiBackend
 from vsgen.runtime.backends.manifest import load_manifest
+from vsgen.runtime.model import kinematics
+
+pytestmark = pytest.mark.integration
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wno-unused-parameter"]
 

@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 from vsgen.derive.sampling import random_A_bar, random_rotation
-from vsgen.runtime.model import camera
-from vsgen.runtime.model import kinematics
 from vsgen.runtime.backends import load_backend
+from vsgen.runtime.model import camera, kinematics
 
 
 @pytest.mark.parametrize("cfg", ["camera_in_hand", "fixed_camera"])

@@ -13,6 +13,8 @@ from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends import load_backend
 from vsgen.runtime.sim.simulation import SimResult, simulate
 
+pytestmark = pytest.mark.e2e
+
 _RUNS: dict[tuple, SimResult] = {}
 
 
