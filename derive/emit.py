@@ -154,6 +154,10 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     for ext in ("c", "h"):
         text = Template((TEMPLATES / f"kernel.{ext}.in").read_text()).substitute(subs)
         (folder / f"{prefix}_kernel.{ext}").write_text(text)
+    sensing = dict(subs, GUARD=f"{prefix.upper()}_SENSING_H", SENSING_HEADER=f"{prefix}_sensing.h")
+    for ext in ("c", "h"):  # the camera-rate loop, on the kernel's public layouts
+        text = Template((TEMPLATES / f"sensing.{ext}.in").read_text()).substitute(sensing)
+        (folder / f"{prefix}_sensing.{ext}").write_text(text)
     (folder / "numpy_functions.py").write_text(numpy_printer.module(m, PREAMBLE))
 
     def sig(f: ca.Function) -> dict:
@@ -170,8 +174,8 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         "sizes": {"p": p, "r1": len(par.theta1[0]), "r2": len(par.theta2[0]), "N": n},
         "c_prefix": prefix,
         "numpy_module": "numpy_functions.py",
-        "c_sources": [f"{prefix}_functions.c", f"{prefix}_kernel.c"],
-        "c_headers": [f"{prefix}_functions.h", f"{prefix}_kernel.h"],
+        "c_sources": [f"{prefix}_functions.c", f"{prefix}_kernel.c", f"{prefix}_sensing.c"],
+        "c_headers": [f"{prefix}_functions.h", f"{prefix}_kernel.h", f"{prefix}_sensing.h"],
         "functions": {name: dict(sig(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
         "kernel": {"work_size": subs["WORK_SIZE"], "iwork_size": subs["IWORK_SIZE"],
                    "n_state": layout.total(blk["state"]), "n_params": layout.total(blk["params"]),

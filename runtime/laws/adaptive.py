@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from vsgen.runtime.laws.base import Controller, Start, kernel_u_max
 from vsgen.runtime.laws.registry import register
+from vsgen.runtime.laws.sampled import sampled_loop
 from vsgen.runtime.scenario import Scenario
 from vsgen.runtime.sim.gains import auto_alpha, group_gamma0, lam_max_sym
 
@@ -51,13 +52,17 @@ class AdaptiveLaw(Controller):
                                     scenario.p_d, p_hat0)
             self.gamma0_diag, self.gamma0_scale, _ = group_gamma0(
                 st.theta_hat0, list(be.layout.groups), np.asarray(Wbar, float), st.z_hat0,
-                self.alpha, dt, ctl.gamma0_target, ctl.epsilon)
+                self.alpha, self.period, ctl.gamma0_target, ctl.epsilon)
         else:
             self.gamma0_diag = np.full(st.theta_hat0.size, float(ctl.gamma0))
             self.gamma0_scale = float(ctl.gamma0)
 
     def loop(self) -> Any:
         s, ctl = self.scenario, self.scenario.controller
+        if s.sensing.active:
+            return sampled_loop(self, "adaptive", k=ctl.k, alpha=self.alpha,
+                                epsilon=ctl.epsilon, u_max=kernel_u_max(ctl.u_max),
+                                adapt=self.adapt, theta=self.start.theta)
         loop = self.be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, self.alpha,
                                    ctl.epsilon, kernel_u_max(ctl.u_max), adapt=self.adapt,
                                    theta=self.start.theta)
@@ -71,8 +76,8 @@ class AdaptiveLaw(Controller):
     def stability(self) -> tuple[float, str]:
         s, st = self.scenario, self.start
         Pi = np.asarray(self.be.Pi(st.R_r, st.x_r, st.J, st.p0, s.p_d, st.theta_hat0), float)
-        number = s.controller.k * lam_max_sym(Pi, np.repeat(st.z0, 2)) * self.dt
-        return number, "k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt"
+        number = s.controller.k * lam_max_sym(Pi, np.repeat(st.z0, 2)) * self.period
+        return number, "k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt" if self.period == self.dt else "k·λmax(Z⁻¹Π̂Π̂ᵀ)·h (frame)"
 
     def goal_stability(self) -> float | None:
         """k·λmax(Z⁻¹Π̂Π̂ᵀ)·dt at the goal pose (e = 0) with Θ̂(0), if q_d is known."""

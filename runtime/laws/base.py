@@ -71,6 +71,9 @@ class Controller(ABC):
 
     def __init__(self, scenario: Scenario, backend: Any, start: Start, dt: float) -> None:
         self.scenario, self.be, self.start, self.dt = scenario, backend, start, dt
+        rate = scenario.sensing.rate_hz
+        # the controller's sample period: a frame with a camera rate, else the integrator step
+        self.period = dt if rate is None else max(dt, round(1.0 / (rate * dt)) * dt)
         self.alpha: float | None = None
         self.gamma0_diag: NDArray[np.float64] | None = None
         self.gamma0_scale: float | None = None

@@ -10,8 +10,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vsgen.runtime.laws.base import INFO_KEYS, ROW_KEYS, Controller, LoopFailure
+from vsgen.runtime.laws.base import INFO_KEYS, ROW_KEYS, Controller, LoopFailure, kernel_u_max
 from vsgen.runtime.laws.registry import register
+from vsgen.runtime.laws.sampled import sampled_loop
 from vsgen.runtime.sim.gains import saturate
 
 __all__ = ["IbvsTrue", "IbvsWrong", "IbvsLoop", "IbvsState"]
@@ -105,11 +106,17 @@ class _Ibvs(Controller):
     def _theta_used(self) -> NDArray[np.float64]:
         raise NotImplementedError
 
-    def loop(self) -> IbvsLoop:
+    def loop(self) -> Any:
         ctl = self.scenario.controller
+        if self.scenario.sensing.active:
+            return sampled_loop(self, "ibvs", k=ctl.ibvs_gain, u_max=kernel_u_max(ctl.u_max),
+                                theta_used=self._theta_used())
         return IbvsLoop(self.be, self.scenario, self._theta_used(), ctl.ibvs_gain, ctl.u_max)
 
-    def initial_state(self, loop: Any) -> IbvsState:
+    def initial_state(self, loop: Any) -> Any:
+        if self.scenario.sensing.active:
+            return loop.initial_state(np.array(self.scenario.q0, dtype=float),
+                                      self._theta_used().copy(), np.eye(self.be.p))
         return IbvsState(np.array(self.scenario.q0, dtype=float), self._theta_used())
 
     def stability(self) -> tuple[float, str]:
@@ -117,7 +124,7 @@ class _Ibvs(Controller):
         L = np.asarray(be.interaction(st.R_r, st.x_r, st.J, st.p0, st.theta), float)
         Lh = np.asarray(be.interaction(st.R_r, st.x_r, st.J, st.p0, self._theta_used()), float)
         ev = np.linalg.eigvals(L @ np.linalg.pinv(Lh))
-        number = self.scenario.controller.ibvs_gain * float(np.max(np.abs(ev))) * self.dt
+        number = self.scenario.controller.ibvs_gain * float(np.max(np.abs(ev))) * self.period
         return number, "λ·max|eig(L L̂⁺)|·dt"
 
     def periodic_matrix(self, R_r: NDArray[np.float64], x_r: NDArray[np.float64],

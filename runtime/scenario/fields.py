@@ -17,11 +17,12 @@ ROT_TOL = 1e-6
 
 _KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "configuration", "robot", "camera", "points", "estimate",
-         "start", "goal", "controller", "integrator"),
-    "robot": ("name", "dh"),
+         "start", "goal", "controller", "integrator", "sensing", "monitors"),
+    "robot": ("name", "dh", "q_min", "q_max", "qd_max", "joint_noise_rad"),
     "robot.dh": ("a", "d", "alpha", "offset"),
     "camera": ("fku", "fkv", "u0", "v0", "phi_deg", "A_bar", "width", "height", "R_c",
-               "R_c_axis", "R_c_angle_deg", "p_c"),
+               "R_c_axis", "R_c_angle_deg", "p_c",
+               "rate_hz", "latency_s", "noise_px", "quantization_px", "distortion"),
     "points": ("x_p",),
     "estimate": ("fku_scale", "fkv_scale", "u0_offset", "v0_offset", "A_bar", "R_c_axis",
                  "R_c_angle_deg", "R_c", "p_c_offset", "p_c", "x_p_offset", "x_p_noise", "seed",
@@ -31,6 +32,8 @@ _KEYS: dict[str, tuple[str, ...]] = {
     "controller": ("law", "k", "alpha", "epsilon", "gamma0", "gamma0_target", "u_max",
                    "ibvs_gain", "sign_guard"),
     "integrator": ("method", "dt", "T"),
+    "sensing": ("seed",),
+    "monitors": ("on_fov_exit",),
 }
 # mutually exclusive groups of keys inside a table
 _ALTERNATIVES: dict[str, list[tuple[tuple[str, ...], ...]]] = {

@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 
 from vsgen.runtime.model.camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
 from vsgen.runtime.model.kinematics import DH, ROBOTS, fkine
+from vsgen.runtime.scenario.sensing import SensingSettings, check_start_within_limits, parse_sensing
 from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
     _ALTERNATIVES, _CONTROLLER_DEFAULTS, _INTEGRATOR_DEFAULTS, _KEYS, ROT_TOL, ScenarioError,
     _array, _check_keys, _choice, _is_num, _num, _plain, _points, _pos_int, _ro, _rot, _table,
@@ -138,6 +139,7 @@ class Scenario:
     controller: ControllerSettings
     integrator: IntegratorSettings
     inputs: dict[str, Any]  # the INPUT form it was built from (not compared)
+    sensing: SensingSettings = SensingSettings()  # the camera and arm model (ideal by default)
 
     @property
     def n_points(self) -> int:
@@ -180,6 +182,7 @@ class Scenario:
                            for f in fields(self.controller)},
             "integrator": {f.name: getattr(self.integrator, f.name)
                            for f in fields(self.integrator)},
+            **({"sensing": self.sensing.to_input()} if self.sensing.active else {}),
         }
 
 
@@ -342,10 +345,15 @@ def from_input(d: Mapping[str, Any], check: bool = True) -> Scenario:
     else:
         p_d = _vec(g["p_d"], "goal.p_d", 2 * X.shape[1])
     ctl, integ = _settings(d)
+    for table in ("sensing", "monitors"):
+        _table(d, table, required=False)
+    sensing = parse_sensing(d, len(dh.a), integ.dt, integ.T)
+    check_start_within_limits(q0, sensing)
     s = Scenario(name=d["name"], description=d.get("description", ""), configuration=conf,
                  dh=dh, robot_name=robot_name, A_bar=A, R_c=R, p_c=p, x_p=X, width=w,
                  height=h, A_bar_hat=Ah, R_c_hat=Rh, p_c_hat=ph, x_p_hat=Xh, q0=q0, q_d=q_d,
-                 p_d=p_d, controller=ctl, integrator=integ, inputs=copy.deepcopy(d))
+                 p_d=p_d, controller=ctl, integrator=integ, inputs=copy.deepcopy(d),
+                 sensing=sensing)
     if check:
         check_start(s)
     return s
@@ -392,7 +400,7 @@ def check_start(s: Scenario) -> None:
 
 # ---------------------------------------------------------------- resolved form, files
 _RESOLVED_KEYS = ("name", "description", "configuration", "robot", "camera", "truth",
-                  "estimate", "q0", "q_d", "p_d", "controller", "integrator")
+                  "estimate", "q0", "q_d", "p_d", "controller", "integrator", "sensing")
 
 
 def _resolved_to_input(d: Mapping[str, Any]) -> dict[str, Any]:
@@ -421,6 +429,8 @@ def _resolved_to_input(d: Mapping[str, Any]) -> dict[str, Any]:
     for k in ("controller", "integrator"):
         if k in d:
             out[k] = d[k]
+    for table, values in (d.get("sensing") or {}).items():   # the sensing model's input tables
+        out[table] = {**(out.get(table) or {}), **values}
     ctl = out.get("controller")
     if isinstance(ctl, Mapping) and _is_num(ctl.get("u_max")) and ctl["u_max"] == 0:
         out["controller"] = {**ctl, "u_max": UNLIMITED}   # runs written when 0 meant "no limit"

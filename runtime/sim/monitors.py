@@ -42,12 +42,22 @@ Every ``check_period`` seconds (:meth:`HealthMonitor.periodic`)
     transpose law then has a direction it cannot correct). For IBVS the same test on L̂.
   Both are edge-triggered (an event when the condition starts); the minima are in the summary.
 
+With a sensing model (:mod:`vsgen.runtime.scenario.sensing`), every sample also
+  * ``fov_exit`` with ``on_fov_exit = "continue"``: logged when a point leaves (edge-triggered),
+    the run goes on with the feature dropped; ``features_lost`` stops the run when fewer than
+    ``min_features`` (3) features remain visible.
+  * ``joint_limit``: a joint newly stopped at q_min/q_max (counted: ``joint_limit_hits``).
+  * the chatter test is off when noise enters the loop (noise reverses a small u at every
+    frame; that is not numerical instability).
+
 Final status (:func:`final_status`), with ``rms_final`` the RMS pixel error per point
-``sqrt(Σ_i |e_i|² / N)`` at the last sample:
+``sqrt(Σ_i |e_i|² / N)`` at the last sample, in this order:
   ``interrupted`` (user stop), then a stopping monitor (``diverged``, ``depth_lost``,
-  ``fov_exit``), else ``converged`` if rms_final ≤ 0.5 px, ``ok`` if 0.5 < rms_final < 1 px,
-  ``stalled`` if rms_final ≥ 1 px and a stall was detected, else ``not_converged``.
-  Only ``converged`` and ``ok`` are successes (:data:`SUCCESS`).
+  ``fov_exit``, ``features_lost``), else ``converged`` if rms_final ≤ 0.5 px, ``ok`` if
+  0.5 < rms_final < 1 px, else ``retreated`` if the retreat rule of
+  :mod:`~vsgen.runtime.sim.verdicts` fired, ``stalled`` if the progress rule (or the |u| stall
+  above) fired, else ``not_converged``. Only ``converged`` and ``ok`` are successes
+  (:data:`SUCCESS`).
 """
 from __future__ import annotations
 
@@ -61,10 +71,10 @@ import numpy as np
 __all__ = ["Thresholds", "HealthMonitor", "final_status", "STATUSES", "SUCCESS", "STOPPING",
            "STABILITY_LIMIT", "CONVERGED_PX", "OK_PX"]
 
-STATUSES = ("converged", "ok", "stalled", "diverged", "fov_exit", "depth_lost", "not_converged",
-            "interrupted")
+STATUSES = ("converged", "ok", "stalled", "retreated", "diverged", "fov_exit", "depth_lost",
+            "features_lost", "not_converged", "interrupted")
 SUCCESS = ("converged", "ok")
-STOPPING = ("diverged", "depth_lost", "fov_exit")
+STOPPING = ("diverged", "depth_lost", "fov_exit", "features_lost")
 # |R(z)| <= 1 on the negative real axis: RK4 up to z = -2.785, explicit Euler up to z = -2.
 STABILITY_LIMIT = {"rk4": 2.785, "euler": 2.0}
 CONVERGED_PX = 0.5
@@ -87,10 +97,11 @@ class Thresholds:
     sigma_Pi_rel: float = 1e-4     # σmin/σmax of Π̂ (or L̂) below this: rank loss
     check_period: float = 0.01     # s between the σ checks
     max_events_per_kind: int = 20  # further events of a kind are counted, not listed
+    min_features: int = 3          # fewer visible features than this: features_lost
 
 
 def final_status(rms_final: float, stop: str | None, stalled: bool,
-                 interrupted: bool = False) -> str:
+                 interrupted: bool = False, retreated: bool = False) -> str:
     """The run's status from its last RMS error and what the monitors saw (module docstring)."""
     if interrupted:
         return "interrupted"
@@ -102,6 +113,8 @@ def final_status(rms_final: float, stop: str | None, stalled: bool,
         return "converged"
     if rms_final < OK_PX:
         return "ok"
+    if retreated:
+        return "retreated"
     return "stalled" if stalled else "not_converged"
 
 
@@ -109,8 +122,12 @@ class HealthMonitor:
     """Watches one run; :meth:`sample` returns a stopping status or None."""
 
     def __init__(self, *, width: float, height: float, n_points: int, dt: float,
-                 thresholds: Thresholds | None = None, watch_v: bool = True) -> None:
+                 thresholds: Thresholds | None = None, watch_v: bool = True,
+                 fov_continue: bool = False, chatter: bool = True) -> None:
         self.th = thresholds or Thresholds()
+        self.fov_continue, self.chatter = fov_continue, chatter
+        self._outside = np.zeros(int(n_points), dtype=bool)
+        self.joint_limit_hits = 0
         self.W, self.H, self.N, self.dt = float(width), float(height), int(n_points), float(dt)
         self.watch_v = watch_v
         self.events: list[dict[str, Any]] = []
@@ -222,7 +239,7 @@ class HealthMonitor:
             self._n_reversals -= win[0]
         win.append(rev)
         self._n_reversals += rev
-        if self._n_reversals >= th.chatter_reversals:
+        if self.chatter and self._n_reversals >= th.chatter_reversals:
             return self._stop(t, "diverged", f"numerical instability: the joint rates u reversed "
                               f"direction in {self._n_reversals} of the last {len(win)} steps "
                               "(chatter: the gain is too high for this step; see "
@@ -237,10 +254,15 @@ class HealthMonitor:
             if float(z.min()) <= 0.0:
                 return self._depth_lost(t, z)
             out = (ps < 0.0) | (ps > 1.0)
-            i = int(np.argmax(out)) // 2
-            return self._stop(t, "fov_exit", f"point {i + 1} left the {self.W:g}x{self.H:g} "
-                              f"image at (u, v) = ({p[2 * i]:.1f}, {p[2 * i + 1]:.1f})",
-                              point=i + 1)
+            if self.fov_continue:
+                self._left(t, p, out)
+            else:
+                i = int(np.argmax(out)) // 2
+                return self._stop(t, "fov_exit", f"point {i + 1} left the {self.W:g}x{self.H:g} "
+                                  f"image at (u, v) = ({p[2 * i]:.1f}, {p[2 * i + 1]:.1f})",
+                                  point=i + 1)
+        elif self.fov_continue and self._outside.any():
+            self._outside[:] = False
         if float(z.min()) <= 0.0:
             return self._depth_lost(t, z)
         # stall
@@ -281,6 +303,26 @@ class HealthMonitor:
             self._proj_prev = True
         else:
             self._proj_prev = False
+        return None
+
+    def _left(self, t: float, p: np.ndarray, out: np.ndarray) -> None:
+        """on_fov_exit = "continue": an event for each point that has just left the image."""
+        now = out[0::2] | out[1::2]
+        for i in np.flatnonzero(now & ~self._outside):
+            self.event(t, "fov_exit", f"point {i + 1} left the {self.W:g}x{self.H:g} image at "
+                       f"(u, v) = ({p[2 * i]:.1f}, {p[2 * i + 1]:.1f}); it drops out of the "
+                       "control until it returns", point=int(i) + 1)
+        self._outside[:] = now
+
+    def sensing(self, t: float, n_visible: int, limit_hits: int, q: np.ndarray) -> str | None:
+        """The sensing model's checks of one sample: joint limits, features left."""
+        if limit_hits:
+            self.joint_limit_hits += limit_hits
+            self.event(t, "joint_limit", f"{limit_hits} joint(s) stopped at a position limit "
+                       f"(q = {np.array2string(np.asarray(q), precision=3)})")
+        if n_visible < self.th.min_features:
+            return self._stop(t, "features_lost", f"only {n_visible} feature(s) left in the "
+                              f"image (fewer than {self.th.min_features})")
         return None
 
     def _depth_lost(self, t: float, z: np.ndarray) -> str:

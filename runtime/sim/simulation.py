@@ -46,6 +46,9 @@ from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, 
 from vsgen.runtime.sim.result import SimResult
 from vsgen.runtime.sim.stats import RMS_TIMES, RunStats
 from vsgen.runtime.sim.trajlog import TRAJECTORY_KEYS, LogSize, TrajectoryLog, log_size
+from vsgen.runtime.sim.verdicts import verdict_fields
+
+SENSING_ROW_KEYS = ("p_meas", "n_visible", "limit_hits")   # rows of the camera-rate loop only
 
 __all__ = ["simulate", "Simulation", "SimResult", "BACKENDS", "RMS_TIMES", "group_gamma0",
            "auto_alpha", "saturate", "rms_per_point", "TRAJECTORY_KEYS"]
@@ -130,7 +133,9 @@ class Simulation:
         cls = laws.get(law)
         self.monitor = mon = HealthMonitor(width=s.width, height=s.height, n_points=s.n_points,
                                            dt=self.dt, thresholds=thresholds,
-                                           watch_v=cls.watch_v)
+                                           watch_v=cls.watch_v,
+                                           fov_continue=s.sensing.on_fov_exit == "continue",
+                                           chatter=not s.sensing.noisy)
         self.start, self.sign_flipped_at_start = _start(s, be, mon)
         st = self.start
         check_rank(s, be, st.R_r, st.x_r, st.J, st.p0, st.theta)
@@ -187,7 +192,7 @@ class Simulation:
                 bar.close()
         wall = time.perf_counter() - t0
         traj = log.finish()
-        return SimResult(trajectory=traj, summary=self._summary(stats, interrupted, wall),
+        return SimResult(trajectory=traj, summary=self._summary(stats, interrupted, wall, traj),
                          events=list(self.monitor.events), scenario=s, law=self.law,
                          backend=self.backend_name, final_state=final_state)
 
@@ -205,6 +210,9 @@ class Simulation:
                 "s": np.array([state.s]), "scale": np.array([info["scale"]]),
                 "proj_active": np.array([info["proj_active"]]),
                 **{key: np.asarray(info[key])[None] for key in ("u", "p", "z", "p_hat", "z_hat")}}
+        for key in SENSING_ROW_KEYS:
+            if key in info:
+                logs[key] = np.asarray(info[key])[None]
         return state, logs, None
 
     def _rows(self, i: int, logs: dict[str, NDArray[Any]] | None) -> dict[str, NDArray[Any]]:
@@ -216,6 +224,10 @@ class Simulation:
         n = len(logs["s"])
         rows = {k: logs[k] for k in ("q", "u", "p", "p_hat", "z", "z_hat", "theta_hat", "scale",
                                      "proj_active")}
+        for key in SENSING_ROW_KEYS:
+            if key in logs:
+                rows[key] = logs[key]
+        rows["p_meas"] = logs.get("p_meas", logs["p"])   # the ideal loop sees the true pixels
         rows.update(
             t=(i + np.arange(n)) * self.dt, e=E,
             V=0.5 * np.sum(logs["z"] * (E2[:, 0::2] + E2[:, 1::2]), axis=1) + 0.5 * logs["s"],
@@ -232,6 +244,7 @@ class Simulation:
         sample, isfinite, watch_v = mon.sample, math.isfinite, self.controller.watch_v
         Q, P, Z, U, V = rows["q"], rows["p"], rows["z"], rows["u"], rows["V"]
         R, UI, PA, TH = rows["rms"], rows["uinf"], rows["proj_active"], rows["theta_hat"]
+        NV, LH = rows.get("n_visible"), rows.get("limit_hits")
         for j in range(upto):
             if stop_event is not None and stop_event.is_set():
                 return j, "interrupted"
@@ -240,6 +253,8 @@ class Simulation:
             q = Q[j]
             stop = sample(t, P[j], Z[j], float(R[j]), U[j], float(UI[j]),
                           float(V[j]) if watch_v else None, isfinite(float(q.sum())), int(PA[j]))
+            if stop is None and NV is not None:
+                stop = mon.sensing(t, int(NV[j]), int(LH[j]), q)
             if stop is not None:
                 return j + 1, stop
             if ii % period == 0:
@@ -314,9 +329,14 @@ class Simulation:
             pass
 
     # ------------------------------------------------------------ summary
-    def _summary(self, stats: RunStats, interrupted: bool, wall: float) -> dict[str, Any]:
+    def _summary(self, stats: RunStats, interrupted: bool, wall: float,
+                 traj: dict[str, NDArray[Any]]) -> dict[str, Any]:
         s, mon = self.scenario, self.monitor
-        status = final_status(stats.rms_final, mon.stop, mon.stalled, interrupted)
+        verdict, verdict_events = verdict_fields(s, traj)
+        for ev in verdict_events:
+            mon.event(ev["time"], ev["kind"], ev["detail"])
+        status = final_status(stats.rms_final, mon.stop, mon.stalled or verdict["progress_stalled"],
+                              interrupted, retreated=verdict["retreated_at"] is not None)
         out: dict[str, Any] = {
             "status": status, "success": status in SUCCESS, "scenario": s.name,
             "configuration": s.configuration, "controller": self.law,
@@ -326,6 +346,8 @@ class Simulation:
             "stability_limit": STABILITY_LIMIT[self.method],
             "sign_flipped_at_start": self.sign_flipped_at_start,
             "interrupted": interrupted, "wall_s": wall, "events": list(mon.events),
+            **verdict, "joint_limit_hits": mon.joint_limit_hits,
+            "sensing": s.sensing.to_input() if s.sensing.active else None,
         }
         if out["u_max"] is None:
             out["u_max"] = "none"

@@ -10,14 +10,14 @@ from numpy.typing import NDArray
 
 __all__ = ["TRAJECTORY_KEYS", "TrajectoryLog", "LogSize", "log_size"]
 
-TRAJECTORY_KEYS = ("t", "q", "u", "p", "e", "p_hat", "z", "z_hat", "theta_hat", "V", "scale",
+TRAJECTORY_KEYS = ("t", "q", "u", "p", "p_meas", "e", "p_hat", "z", "z_hat", "theta_hat", "V", "scale",
                    "proj_active", "rms", "pred_rms")
 
 
 def _widths(n_points: int, n_params: int) -> dict[str, int]:
     """Values per sample of every logged array (all 8-byte numbers)."""
     N = n_points
-    return {"t": 1, "q": 6, "u": 6, "p": 2 * N, "e": 2 * N, "p_hat": 2 * N, "z": N, "z_hat": N,
+    return {"t": 1, "q": 6, "u": 6, "p": 2 * N, "p_meas": 2 * N, "e": 2 * N, "p_hat": 2 * N, "z": N, "z_hat": N,
             "theta_hat": n_params, "V": 1, "scale": 1, "proj_active": 1, "rms": 1,
             "pred_rms": 1}
 
@@ -49,7 +49,7 @@ class TrajectoryLog:
         rows = n_steps // every + 2
         w = _widths(n_points, n_params)
         self.arrays: dict[str, NDArray[Any]] = {
-            k: np.zeros((rows, w[k]) if k in ("q", "u", "p", "e", "p_hat", "z", "z_hat",
+            k: np.zeros((rows, w[k]) if k in ("q", "u", "p", "p_meas", "e", "p_hat", "z", "z_hat",
                                                "theta_hat") else rows,
                         dtype=np.int64 if k == "proj_active" else float)
             for k in TRAJECTORY_KEYS}

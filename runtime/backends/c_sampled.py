@@ -1,0 +1,102 @@
+"""The camera-rate loop in the generated C entry point ``<prefix>_sensing_run`` (one C call per
+chunk of steps), with the same interface, state and rows as the Python reference
+:class:`~vsgen.runtime.backends.sampled.PythonSampledLoop`."""
+from __future__ import annotations
+
+import ctypes as ct
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vsgen.runtime.backends.base import BackendError, ClosedLoopState
+from vsgen.runtime.backends.c_backend import STATE_ORDER, CClosedLoop
+from vsgen.runtime.backends.sampled import SampledState, initial_aux
+from vsgen.runtime.backends.sampling import SamplingPlan
+
+__all__ = ["CSampledLoop"]
+
+ERR_GAMMA_UPDATE = 7   # <prefix>_ERR_GAMMA_UPDATE of the sensing header
+
+
+class CSampledLoop:
+    """The adaptive law's camera-rate loop on the C backend."""
+
+    def __init__(self, be: Any, scenario: Any, plan: SamplingPlan, *, k: float, alpha: float,
+                 epsilon: float, u_max: float, adapt: bool = True,
+                 theta: NDArray[np.float64] | None = None) -> None:
+        s = scenario
+        self.kernel = CClosedLoop(be, s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, k, alpha,
+                                  epsilon, u_max, adapt, theta)
+        self.plan, self.p, self.n, self.theta = plan, be.p, s.n_points, self.kernel.theta
+        lib, pre = be.lib, be.prefix
+        self._run = getattr(lib, f"{pre}_sensing_run")
+        VP = ct.c_void_p
+        self._run.restype = ct.c_int
+        self._run.argtypes = [VP, VP, VP, ct.c_int, VP, VP, VP, VP, VP, VP, VP, VP, ct.c_int,
+                              ct.c_double, VP, VP, VP, VP, VP]
+        for fn in ("sensing_work_size", "sensing_iwork_size"):
+            getattr(lib, f"{pre}_{fn}").restype = ct.c_int
+        self.work = np.zeros(getattr(lib, f"{pre}_sensing_work_size")())
+        self.iwork = np.zeros(getattr(lib, f"{pre}_sensing_iwork_size")(), dtype=np.int64)
+        self.sensing = np.array([plan.latency_steps, plan.quantization_px, plan.k1, plan.k2,
+                                 plan.width, plan.height, 1.0 if plan.fov_continue else 0.0])
+        self.frames = np.ascontiguousarray(plan.frame_steps, dtype=np.int32)
+        self.hold = np.ascontiguousarray(plan.hold_s, dtype=float)
+        self.pix = np.ascontiguousarray(plan.pixel_noise, dtype=float)
+        self.jnt = np.ascontiguousarray(plan.joint_noise, dtype=float)
+        self.limits = [None if v is None else np.ascontiguousarray(v, dtype=float)
+                       for v in (plan.q_min, plan.q_max, plan.qd_max)]
+
+    def initial_state(self, q0: Any, theta_hat0: Any, Gamma0: Any) -> SampledState:
+        base = ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
+        return SampledState(base.x, base.p, initial_aux(self.plan, self.n))
+
+    def _ptr(self, a: NDArray[Any] | None) -> int | None:
+        return None if a is None else a.ctypes.data
+
+    def run(self, state: SampledState, dt: float, n_steps: int, method: str = "rk4"
+            ) -> tuple[SampledState, dict[str, NDArray[Any]]]:
+        """``n_steps`` steps in one C call; rows as the Python reference's."""
+        kern, lay, k = self.kernel, self.kernel.layout, int(n_steps)
+        x = np.array(kern._kernel_x(state), dtype=float)
+        aux = state.aux.copy()
+        NR = 2 * self.n
+        small = np.empty((k, lay.size("small")))
+        info = np.empty((k, kern.n_info))
+        meas = np.empty((k, NR + 2))
+        lo, hi, qd = (self._ptr(v) for v in self.limits)
+        status = self._run(kern._pp, self.sensing.ctypes.data, self.frames.ctypes.data,
+                           int(self.frames.size), self.hold.ctypes.data, self.pix.ctypes.data,
+                           self.jnt.ctypes.data, lo, hi, qd, x.ctypes.data, aux.ctypes.data, k,
+                           float(dt), small.ctypes.data, info.ctypes.data, meas.ctypes.data,
+                           self.work.ctypes.data, self.iwork.ctypes.data)
+        if status == ERR_GAMMA_UPDATE:
+            raise BackendError("kernel sensing_run failed (code 7): the frame's Γ update met a "
+                               "matrix that is not positive definite")
+        kern._check("sensing_run", status)
+        logs = {name: lay.view("small", small, name) for name in ("q", "theta_hat")}
+        logs["s"] = lay.view("small", small, "s")[:, 0]
+        for name in ("u", "p", "z", "p_hat", "z_hat"):
+            logs[name] = lay.view("info", info, name)
+        logs["scale"] = lay.view("info", info, "scale")[:, 0]
+        logs["proj_active"] = lay.view("info", info, "projections")[:, 0].astype(np.int64)
+        logs["p_meas"] = meas[:, :NR]
+        logs["n_visible"] = meas[:, NR].astype(np.int64)
+        logs["limit_hits"] = meas[:, NR + 1].astype(np.int64)
+        end = kern._state(x)
+        return SampledState(end.x, end.p, aux), logs
+
+    def step(self, state: SampledState, dt: float, method: str = "rk4"
+             ) -> tuple[SampledState, dict[str, Any]]:
+        end, logs = self.run(state, dt, 1, method)
+        info = {key: v[0] for key, v in logs.items()}
+        info["scale"], info["proj_active"] = float(info["scale"]), int(info["proj_active"])
+        info["e"] = info["p"] - self.kernel._p_d
+        return end, info
+
+    def evaluate(self, state: SampledState) -> dict[str, Any]:
+        return self.step(state, 1e-300)[1]
+
+
+assert STATE_ORDER[0] == "q"   # the state's canonical order starts with q (as SampledState)

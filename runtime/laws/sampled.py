@@ -1,0 +1,23 @@
+"""The camera-rate loop of a law when the scenario has a sensing model (``scenario.sensing``
+active): the adaptive law runs it in the generated C entry point on the C backend and on the
+backend's functions elsewhere; IBVS runs it on the backend's functions (its ideal loop is
+Python too). See :mod:`vsgen.runtime.backends.sampled`."""
+from __future__ import annotations
+
+from typing import Any
+
+from vsgen.runtime.backends.sampled import PythonSampledLoop
+from vsgen.runtime.backends.sampling import make_plan
+
+__all__ = ["sampled_loop"]
+
+
+def sampled_loop(controller: Any, law: str, **options: Any) -> Any:
+    """The sampled loop of ``controller`` (a :class:`~vsgen.runtime.laws.base.Controller`)."""
+    s, be, dt = controller.scenario, controller.be, controller.dt
+    n_steps = max(1, int(round(s.integrator.T / dt)))
+    plan = make_plan(s, n_steps, dt)
+    if law == "adaptive" and getattr(be, "name", "") == "c":
+        from vsgen.runtime.backends.c_sampled import CSampledLoop  # noqa: PLC0415 (C only)
+        return CSampledLoop(be, s, plan, **options)
+    return PythonSampledLoop(be, s, plan, law, **options)
