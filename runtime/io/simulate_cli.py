@@ -147,6 +147,13 @@ def format_summary(summary: dict[str, Any], folder: Path | None = None,
         f"max |u|       {_fmt(s['max_abs_u'], ' rad/s')}    min z_hat "
         f"{_fmt(s['min_z_hat'], ' m')}    min z {_fmt(s['min_z'], ' m')}",
     ]
+    if s.get("pose_error_m") is not None or s.get("max_retreat_m") is not None:
+        lines.append(f"pose error    {_fmt(s.get('pose_error_m'), ' m')} "
+                     f"{_fmt(s.get('pose_error_deg'), ' deg')}    joint error "
+                     f"{_fmt(s.get('joint_error_rad'), ' rad')}    max retreat "
+                     f"{_fmt(s.get('max_retreat_m'), ' m')}    saturated "
+                     f"{_fmt(s.get('saturated_fraction'))}    joint-limit hits "
+                     f"{s.get('joint_limit_hits', 0)}")
     if s.get("v_increases") is not None:
         lines.append(f"V increases   {s['v_increases']}    projection steps "
                      f"{s['projection_steps']}    sign flips {s['sign_flips']}")
@@ -293,12 +300,17 @@ def scenario_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     """``vsgen scenario NAME``: print a built-in scenario's TOML (``> my.toml`` to edit it)."""
     out, err = stdout or sys.stdout, stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = ("usage: vsgen scenario NAME\n\nPrint a built-in scenario as TOML, e.g. "
+    usage = ("usage: vsgen scenario NAME | --list\n\nPrint a built-in scenario as TOML, e.g. "
              "'vsgen scenario S1 > my.toml', then 'vsgen simulate my.toml'.\n"
              f"built-in scenarios: {', '.join(sc.BUILTIN)}\n")
     if not argv or argv[0] in ("-h", "--help"):
         (out if argv else err).write(usage)
         return 0 if argv else 2
+    if argv == ["--list"]:
+        width = max(map(len, sc.BUILTIN))
+        for name, text in sc.builtin_descriptions().items():
+            out.write(f"{name:<{width}}  {text}\n")
+        return 0
     if len(argv) > 1:
         err.write(f"{usage}vsgen scenario: expected one name, got {len(argv)} arguments\n")
         return 2

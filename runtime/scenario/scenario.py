@@ -63,9 +63,10 @@ from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is par
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
            "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
-           "with_overrides", "replace"]
+           "with_overrides", "replace", "builtin_descriptions"]
 
-BUILTIN = ("S1", "S2")
+BUILTIN = ("S1", "S2", "S1_ROT45", "S1_ROT90", "S1_ROT180", "S1_TZ", "S1_GENERAL", "S1_CAMERA",
+           "S2_CAMERA")
 METHODS = ("rk4", "euler")
 N_JOINTS = 6
 UNLIMITED = "none"   # controller.u_max: no limit on |u|
@@ -452,6 +453,11 @@ def builtin_toml(name: str) -> str:
         raise ScenarioError("file", f"unknown built-in scenario {name!r}; built-in: "
                                     f"{', '.join(BUILTIN)}")
     return resources.files("vsgen.runtime.scenario").joinpath("builtin", f"{key}.toml").read_text()
+
+
+def builtin_descriptions() -> dict[str, str]:
+    """Each built-in case's one-line description (its ``description`` key)."""
+    return {name: str(tomllib.loads(builtin_toml(name)).get("description", "")) for name in BUILTIN}
 
 
 def load(source: str | os.PathLike[str] | Mapping[str, Any], check: bool = True) -> Scenario:
