@@ -4,6 +4,9 @@ the two classical failures that a pixel error alone hides (a retreating camera, 
 Everything is computed from the logged trajectory and the scenario with the runtime's numpy
 model of the plant (the true camera and kinematics), so it is the same on every backend.
 
+Pose error against q_d: the camera's (centre, orientation) in hand; with a fixed camera, the
+target's (centroid, end-effector orientation), the part that moves.
+
 Camera pose, both configurations (R_cam: base -> camera rotation, c: camera centre, base frame):
   * camera-in-hand (29): m̄ = R_c [R_rᵀ(x − x_r) + p_c], so c = x_r − R_r p_c, R_cam = R_c R_rᵀ;
   * fixed camera: c = p_c (= x_c), R_cam = R_c; the target moves with the end-effector.
@@ -73,6 +76,11 @@ def camera_poses(scenario: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.floa
     return R_cam, centre, target
 
 
+def mean_pt(scenario: Any) -> NDArray[np.float64]:
+    """The centroid of the feature points (base frame in-hand, end-effector frame fixed)."""
+    return np.asarray(scenario.x_p, float).mean(axis=1)
+
+
 def _rotation_angle_deg(Ra: NDArray[np.float64], Rb: NDArray[np.float64]) -> float:
     c = (np.trace(Ra @ Rb.T) - 1.0) / 2.0
     return math.degrees(math.acos(min(1.0, max(-1.0, float(c)))))
@@ -136,8 +144,14 @@ def verdict_fields(scenario: Any, traj: dict[str, NDArray[Any]],
         out["saturated_fraction"] = float(np.mean(traj["scale"] < 1.0))
     if scenario.q_d is not None:
         R_d, c_d, _ = camera_poses(scenario, np.asarray(scenario.q_d, float)[None])
-        out["pose_error_m"] = float(np.linalg.norm(centre[-1] - c_d[0]))
-        out["pose_error_deg"] = _rotation_angle_deg(R_cam[-1], R_d[0])
+        if scenario.configuration == "camera_in_hand":
+            out["pose_error_m"] = float(np.linalg.norm(centre[-1] - c_d[0]))
+            out["pose_error_deg"] = _rotation_angle_deg(R_cam[-1], R_d[0])
+        else:   # the camera does not move: the target's (end-effector's) pose error instead
+            R_e, x_e = fkine(q[-1], scenario.dh)
+            R_ed, x_ed = fkine(np.asarray(scenario.q_d, float), scenario.dh)
+            out["pose_error_m"] = float(np.linalg.norm(target[-1] - (x_ed + R_ed @ mean_pt(scenario))))
+            out["pose_error_deg"] = _rotation_angle_deg(R_e, R_ed)
         dq = np.abs(wrap_angle(q[-1] - np.asarray(scenario.q_d, float)))
         out["joint_error_rad"] = float(np.max(dq))
         if rms[-1] <= 1.0 and out["joint_error_rad"] > th.joint_tol_rad:
