@@ -31,6 +31,7 @@ from vsgen.runtime.backends.sampling import (AUX, N_JOINTS, SamplingPlan, advanc
 
 __all__ = ["SampledState", "PythonSampledLoop", "SAMPLED_ROW_KEYS", "exact_gamma_update"]
 
+COMMANDS = ("transpose", "pseudo_inverse")
 SAMPLED_ROW_KEYS = ("q", "theta_hat", "s", "u", "p", "z", "p_hat", "z_hat", "scale",
                     "proj_active", "p_meas", "n_visible", "limit_hits")
 
@@ -65,15 +66,17 @@ def initial_aux(plan: SamplingPlan, n_points: int) -> NDArray[np.float64]:
 class PythonSampledLoop:
     """The camera-rate loop on a backend's functions (every route; the reference of C).
 
-    ``law`` is "adaptive" (the paper's law, Θ̂ and Γ adapted unless ``adapt`` is False) or
-    "ibvs" (u = −λL⁺e with the fixed ``theta_used``)."""
+    ``command`` is "transpose" (the paper's u = −kΠ̂ᵀe, Θ̂ and Γ adapted unless ``adapt`` is
+    False) or "pseudo_inverse" (classical IBVS u = −λL⁺e with the fixed ``theta_used``)."""
 
-    def __init__(self, be: Any, scenario: Any, plan: SamplingPlan, law: str, *, k: float,
+    def __init__(self, be: Any, scenario: Any, plan: SamplingPlan, command: str, *, k: float,
                  alpha: float = 0.0, epsilon: float = 0.0, u_max: float = 0.0,
                  adapt: bool = True, theta: NDArray[np.float64] | None = None,
                  theta_used: NDArray[np.float64] | None = None) -> None:
         s = scenario
-        self.be, self.plan, self.law = be, plan, law
+        if command not in COMMANDS:
+            raise ValueError(f"command must be one of {COMMANDS}, got {command!r}")
+        self.be, self.plan, self.transpose = be, plan, command == "transpose"
         self.truth = (s.A_bar, s.R_c, s.p_c, s.x_p)
         self.dh, self.p_d, self.n = s.dh, np.asarray(s.p_d, float), s.n_points
         self.k, self.alpha, self.eps, self.u_max = float(k), float(alpha), float(epsilon), float(u_max)
@@ -102,10 +105,10 @@ class PythonSampledLoop:
         J = be.jacob0(qm, self.dh)
         th = x[6:6 + p]
         u, scale = self._control(R, xr, J, p_use, rows, th)
-        p_hat, z_hat = be.predict(R, xr, th) if self.law == "adaptive" or self.theta_used is None \
+        p_hat, z_hat = be.predict(R, xr, th) if self.transpose or self.theta_used is None \
             else be.predict(R, xr, self.theta_used)
         n_proj = 0
-        if self.law == "adaptive" and self.adapt:
+        if self.transpose and self.adapt:
             n_proj = self._estimate(x, R, xr, J, u, p_use, pm, rows, p_hat, z_hat,
                                     float(plan.hold_s[frame]))
         aux[AUX["u"]:AUX["u"] + N_JOINTS] = u
@@ -121,7 +124,7 @@ class PythonSampledLoop:
                  rows: NDArray[np.bool_], th: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
         """u of the law, saturated (|u|∞ ≤ u_max), then scaled into the joint-rate limits."""
         be = self.be
-        if self.law == "adaptive":
+        if self.transpose:
             u = np.asarray(be.control(R, xr, J, p_use, self.p_d, th, self.k), float)
         else:
             L = np.asarray(be.interaction(R, xr, J, p_use, self.theta_used), float)[rows]

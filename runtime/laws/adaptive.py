@@ -60,7 +60,7 @@ class AdaptiveLaw(Controller):
     def loop(self) -> Any:
         s, ctl = self.scenario, self.scenario.controller
         if s.sensing.active:
-            return sampled_loop(self, "adaptive", k=ctl.k, alpha=self.alpha,
+            return sampled_loop(self, "transpose", k=ctl.k, alpha=self.alpha,
                                 epsilon=ctl.epsilon, u_max=kernel_u_max(ctl.u_max),
                                 adapt=self.adapt, theta=self.start.theta)
         loop = self.be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, self.alpha,

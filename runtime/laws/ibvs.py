@@ -109,7 +109,7 @@ class _Ibvs(Controller):
     def loop(self) -> Any:
         ctl = self.scenario.controller
         if self.scenario.sensing.active:
-            return sampled_loop(self, "ibvs", k=ctl.ibvs_gain, u_max=kernel_u_max(ctl.u_max),
+            return sampled_loop(self, "pseudo_inverse", k=ctl.ibvs_gain, u_max=kernel_u_max(ctl.u_max),
                                 theta_used=self._theta_used())
         return IbvsLoop(self.be, self.scenario, self._theta_used(), ctl.ibvs_gain, ctl.u_max)
 

@@ -12,12 +12,13 @@ from vsgen.runtime.backends.sampling import make_plan
 __all__ = ["sampled_loop"]
 
 
-def sampled_loop(controller: Any, law: str, **options: Any) -> Any:
-    """The sampled loop of ``controller`` (a :class:`~vsgen.runtime.laws.base.Controller`)."""
+def sampled_loop(controller: Any, command: str, **options: Any) -> Any:
+    """The sampled loop of ``controller`` (a :class:`~vsgen.runtime.laws.base.Controller`);
+    ``command``: "transpose" (u = −kΠ̂ᵀe) or "pseudo_inverse" (u = −λL⁺e)."""
     s, be, dt = controller.scenario, controller.be, controller.dt
     n_steps = max(1, int(round(s.integrator.T / dt)))
     plan = make_plan(s, n_steps, dt)
-    if law == "adaptive" and getattr(be, "name", "") == "c":
+    if command == "transpose" and getattr(be, "name", "") == "c":
         from vsgen.runtime.backends.c_sampled import CSampledLoop  # noqa: PLC0415 (C only)
         return CSampledLoop(be, s, plan, **options)
-    return PythonSampledLoop(be, s, plan, law, **options)
+    return PythonSampledLoop(be, s, plan, command, **options)
