@@ -46,7 +46,9 @@ from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, 
 from vsgen.runtime.sim.result import SimResult
 from vsgen.runtime.sim.stats import RMS_TIMES, RunStats
 from vsgen.runtime.sim.trajlog import TRAJECTORY_KEYS, LogSize, TrajectoryLog, log_size
-from vsgen.runtime.sim.verdicts import verdict_fields
+from vsgen.runtime.sim.verdicts import VerdictThresholds, verdict_fields
+
+POSE_SAMPLES = VerdictThresholds().max_pose_samples   # the verdicts' grid of samples
 
 SENSING_ROW_KEYS = ("p_meas", "n_visible", "limit_hits")   # rows of the camera-rate loop only
 
@@ -173,7 +175,8 @@ class Simulation:
             self.monitor = copy.deepcopy(self._pre_run_monitor)
         s = self.scenario
         log = TrajectoryLog(self.n_steps, self.log_every, s.n_points, self.theta.size)
-        stats = RunStats(self.dt, self.n_steps * self.dt)
+        stats = RunStats(self.dt, self.n_steps * self.dt,
+                         grid_stride=math.ceil((self.n_steps + 1) / (POSE_SAMPLES - 1)))
         bar = None
         if progress:
             from tqdm.auto import tqdm  # noqa: PLC0415 (a widget in notebooks)
@@ -192,7 +195,7 @@ class Simulation:
                 bar.close()
         wall = time.perf_counter() - t0
         traj = log.finish()
-        return SimResult(trajectory=traj, summary=self._summary(stats, interrupted, wall, traj),
+        return SimResult(trajectory=traj, summary=self._summary(stats, interrupted, wall),
                          events=list(self.monitor.events), scenario=s, law=self.law,
                          backend=self.backend_name, final_state=final_state)
 
@@ -329,10 +332,10 @@ class Simulation:
             pass
 
     # ------------------------------------------------------------ summary
-    def _summary(self, stats: RunStats, interrupted: bool, wall: float,
-                 traj: dict[str, NDArray[Any]]) -> dict[str, Any]:
+    def _summary(self, stats: RunStats, interrupted: bool, wall: float) -> dict[str, Any]:
         s, mon = self.scenario, self.monitor
-        verdict, verdict_events = verdict_fields(s, traj)
+        verdict, verdict_events = verdict_fields(s, stats.verdict_samples())
+        verdict["saturated_fraction"] = stats.saturated_fraction
         for ev in verdict_events:
             mon.event(ev["time"], ev["kind"], ev["detail"])
         status = final_status(stats.rms_final, mon.stop, mon.stalled or verdict["progress_stalled"],

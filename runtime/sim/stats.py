@@ -22,8 +22,12 @@ def _fin(x: float | None) -> float | None:
 class RunStats:
     """Accumulates over rows (dicts of arrays with ``t``, ``rms``, ``pred_rms``, ``u``, ...)."""
 
-    def __init__(self, dt: float, T: float) -> None:
+    def __init__(self, dt: float, T: float, grid_stride: int = 1) -> None:
         self.dt = dt
+        # the verdicts' samples (t, q, rms every grid_stride-th sample: independent of log_every)
+        self.grid_stride = max(1, int(grid_stride))
+        self.grid: dict[str, list[NDArray[Any]]] = {"t": [], "q": [], "rms": []}
+        self.saturated = 0      # samples with |u| limited (scale < 1)
         self.want = {f"{tau:g}": int(round(tau / dt)) for tau in RMS_TIMES if tau <= T + 1e-9}
         self.rms_at: dict[str, float | None] = {k: None for k in self.want}
         self.first: dict[str, float | None] = {k: None for k in LEVELS}
@@ -53,7 +57,11 @@ class RunStats:
                                  ("min_scale", np.min, r["scale"]), ("min_z_hat", np.min, r["z_hat"]),
                                  ("min_z", np.min, r["z"]), ("max_z", np.max, r["z"])):
                 e[key] = float(fn((e[key], float(fn(col)))))
-        pick = ("t", "rms", "pred_rms", "V", "theta_hat", "z", "z_hat")
+        self.saturated += int(np.count_nonzero(r["scale"] < 1.0))
+        sel = np.flatnonzero((i0 + np.arange(count)) % self.grid_stride == 0)
+        for key in self.grid:
+            self.grid[key].append(r[key][sel])
+        pick = ("t", "q", "rms", "pred_rms", "V", "theta_hat", "z", "z_hat")
         if self.head is None:
             self.head = {k: r[k][0] for k in pick}
         self.tail = {k: r[k][-1] for k in pick}
@@ -81,6 +89,20 @@ class RunStats:
             "theta_hat_rel_change": _fin(dth),
             "depth_rel_error_final": [_fin(float(v)) for v in (t["z_hat"] - t["z"]) / t["z"]],
         }
+
+    def verdict_samples(self) -> dict[str, NDArray[Any]]:
+        """t, q, rms on the grid plus the last sample (the input of the verdicts)."""
+        if self.tail is None:
+            return {"t": np.zeros(0), "q": np.zeros((0, 6)), "rms": np.zeros(0)}
+        out = {k: np.concatenate(v) if v else np.zeros(0) for k, v in self.grid.items()}
+        if out["t"].size == 0 or out["t"][-1] != self.tail["t"]:
+            out = {k: np.concatenate([out[k].reshape(-1, *np.shape(self.tail[k])),
+                                      [self.tail[k]]]) for k in out}
+        return out
+
+    @property
+    def saturated_fraction(self) -> float | None:
+        return self.saturated / self.samples if self.samples else None
 
     @property
     def rms_final(self) -> float:
