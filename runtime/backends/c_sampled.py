@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
 from vsgen.runtime.backends.base import BackendError, ClosedLoopState
 from vsgen.runtime.backends.c_backend import STATE_ORDER, CClosedLoop
 from vsgen.runtime.backends.sampled import SampledState, initial_aux

@@ -23,13 +23,21 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
 from vsgen.runtime.backends.base import ClosedLoopState
 from vsgen.runtime.backends.closed_loop import project
-from vsgen.runtime.backends.sampling import (AUX, N_JOINTS, SamplingPlan, advance_joints,
-                                             aux_offsets, aux_size, limit_rates, measure, visible)
+from vsgen.runtime.backends.sampling import (
+    AUX,
+    N_JOINTS,
+    SamplingPlan,
+    advance_joints,
+    aux_offsets,
+    aux_size,
+    limit_rates,
+    measure,
+    visible,
+)
 
-__all__ = ["SampledState", "PythonSampledLoop", "SAMPLED_ROW_KEYS", "exact_gamma_update"]
+__all__ = ["SAMPLED_ROW_KEYS", "PythonSampledLoop", "SampledState", "exact_gamma_update"]
 
 COMMANDS = ("transpose", "pseudo_inverse")
 SAMPLED_ROW_KEYS = ("q", "theta_hat", "s", "u", "p", "z", "p_hat", "z_hat", "scale",
@@ -44,7 +52,7 @@ class SampledState(ClosedLoopState):
         super().__init__(x, p)
         self.aux = aux
 
-    def copy(self) -> "SampledState":
+    def copy(self) -> SampledState:
         return SampledState(self.x.copy(), self.p, self.aux.copy())
 
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SamplingPlan", "make_plan", "distort", "measure", "AUX", "aux_size", "N_JOINTS"]
+__all__ = ["AUX", "N_JOINTS", "SamplingPlan", "aux_size", "distort", "make_plan", "measure"]
 
 N_JOINTS = 6
 # the loop's extra state (after q, Θ̂, Γ, s): scalars, then vectors; ``hist`` is a ring of the
@@ -83,7 +83,7 @@ def make_plan(scenario: Any, n_steps: int, dt: float) -> SamplingPlan:
         return None if v is None else np.asarray(v, float)
     return SamplingPlan(
         frame_steps=steps.astype(np.int32), hold_s=hold * dt, pixel_noise=pix, joint_noise=jnt,
-        latency_steps=int(round(m.latency_s / dt)), quantization_px=m.quantization_px,
+        latency_steps=round(m.latency_s / dt), quantization_px=m.quantization_px,
         k1=m.distortion[0], k2=m.distortion[1], width=float(s.width), height=float(s.height),
         fov_continue=m.on_fov_exit == "continue", q_min=vec(m.q_min), q_max=vec(m.q_max),
         qd_max=vec(m.qd_max), A_bar=np.asarray(s.A_bar, float))

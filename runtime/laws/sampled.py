@@ -16,9 +16,9 @@ def sampled_loop(controller: Any, command: str, **options: Any) -> Any:
     """The sampled loop of ``controller`` (a :class:`~vsgen.runtime.laws.base.Controller`);
     ``command``: "transpose" (u = −kΠ̂ᵀe) or "pseudo_inverse" (u = −λL⁺e)."""
     s, be, dt = controller.scenario, controller.be, controller.dt
-    n_steps = max(1, int(round(s.integrator.T / dt)))
+    n_steps = max(1, round(s.integrator.T / dt))
     plan = make_plan(s, n_steps, dt)
     if command == "transpose" and getattr(be, "name", "") == "c":
-        from vsgen.runtime.backends.c_sampled import CSampledLoop  # noqa: PLC0415 (C only)
+        from vsgen.runtime.backends.c_sampled import CSampledLoop
         return CSampledLoop(be, s, plan, **options)
     return PythonSampledLoop(be, s, plan, command, **options)

@@ -16,16 +16,24 @@ joint, or one number for all), ``joint_noise_rad`` (σ on the measured joint ang
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
 from vsgen.runtime.scenario.fields import ScenarioError, _is_num, _num, _pos_int
 
-__all__ = ["SensingSettings", "CAMERA_KEYS", "ROBOT_KEYS", "SENSING_KEYS", "MONITORS_KEYS",
-           "parse_sensing", "joint_limits", "FOV_CHOICES"]
+__all__ = [
+    "CAMERA_KEYS",
+    "FOV_CHOICES",
+    "MONITORS_KEYS",
+    "ROBOT_KEYS",
+    "SENSING_KEYS",
+    "SensingSettings",
+    "joint_limits",
+    "parse_sensing",
+]
 
 CAMERA_KEYS = ("rate_hz", "latency_s", "noise_px", "quantization_px", "distortion")
 ROBOT_KEYS = ("q_min", "q_max", "qd_max", "joint_noise_rad")

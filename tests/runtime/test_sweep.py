@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from vsgen.runtime.sim.monitors import STATUSES
+
 pytest.importorskip("distributed")
 from distributed import LocalCluster  # noqa: E402
 
@@ -58,8 +60,7 @@ def test_local_campaign_writes_table_spec_and_figures(local_run):
     assert [r["run"] for r in table] == [str(i) for i in range(6)]
     for col in RESULT_COLS + ("start.q0.0", "estimate.R_c_angle_deg", "estimate.fku_scale"):
         assert col in table[0]
-    assert all(r["status"] in ("converged", "ok", "not_converged", "stalled", "diverged",
-                               "fov_exit", "depth_lost") for r in table)
+    assert all(r["status"] in STATUSES for r in table)
     spec = json.loads((local_run / "campaign.json").read_text())
     assert spec["seed"] == 1 and spec["runs"] == 6 and spec["backend"] == "c" and spec["T"] == 0.3
     assert spec["distributions"]["estimate.R_c_angle_deg"] == "uniform(0.0, 60.0)"

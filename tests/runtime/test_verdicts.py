@@ -71,3 +71,19 @@ def test_summary_fields_on_a_constructed_trajectory():
     assert f2["joint_error_rad"] == pytest.approx(np.pi)
     assert f2["saturated_fraction"] == pytest.approx(0.1)
     assert [e["kind"] for e in ev2] == ["wrist_flip"]
+
+
+def test_fixed_camera_pose_error_is_the_targets():
+    """The fixed camera never moves: its pose error is the target's (zero at q_d, the turn of
+    joint 6 otherwise), not the camera's constant zero."""
+    s = sc.load("S2")
+    n = 300
+    q = np.tile(s.q_d, (n, 1))
+    traj = {"t": np.arange(n) * 0.01, "q": q, "rms": np.full(n, 5.0), "scale": np.ones(n)}
+    f, _ = verdict_fields(s, traj)
+    assert f["pose_error_m"] == pytest.approx(0.0, abs=1e-12)
+    q2 = q.copy()
+    q2[:, 5] += 0.3
+    f2, _ = verdict_fields(s, {**traj, "q": q2})
+    assert f2["pose_error_deg"] == pytest.approx(np.degrees(0.3), rel=1e-9)
+    assert f2["pose_error_m"] > 1e-3
