@@ -74,8 +74,8 @@ def test_summary_fields_on_a_constructed_trajectory():
 
 
 def test_fixed_camera_pose_error_is_the_targets():
-    """The fixed camera never moves: its pose error is the target's (zero at q_d, the turn of
-    joint 6 otherwise), not the camera's constant zero."""
+    """The fixed camera never moves: its pose error is the target's (zero at q_d; a turn of
+    joint 5 moves and turns the marker), not the camera's constant zero."""
     s = sc.load("S2")
     n = 300
     q = np.tile(s.q_d, (n, 1))
@@ -83,7 +83,7 @@ def test_fixed_camera_pose_error_is_the_targets():
     f, _ = verdict_fields(s, traj)
     assert f["pose_error_m"] == pytest.approx(0.0, abs=1e-12)
     q2 = q.copy()
-    q2[:, 5] += 0.3
+    q2[:, 4] += 0.3
     f2, _ = verdict_fields(s, {**traj, "q": q2})
     assert f2["pose_error_deg"] == pytest.approx(np.degrees(0.3), rel=1e-9)
     assert f2["pose_error_m"] > 1e-3
