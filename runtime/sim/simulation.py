@@ -11,12 +11,18 @@ The law (``controller`` overrides ``scenario.controller.law``) is a class of
 :mod:`vsgen.runtime.laws`, looked up by name; it sets up its gains and builds the loop that this
 driver integrates in chunks, checking every sample with the monitors and logging the samples.
 
+With a sensing model (``scenario.sensing.active``: a camera rate, latency, noise, lens
+distortion, joint limits or noise, ``on_fov_exit = "continue"``) the law's loop is the
+camera-rate loop of :mod:`vsgen.runtime.backends.sampled` (in C on the C backend for the
+adaptive law); without one, the ideal loop runs unchanged.
+
 Initial condition: Θ = ``be.theta`` of the true camera and points; Θ̂(0) of the estimate.
 Sign-branch guard (``controller.sign_guard``): when every predicted depth is negative,
 Θ̂ → −Θ̂ (an event), at t = 0 and, for the laws that adapt Θ̂, during the run.
 
 Logged per sample (keys of ``SimResult.trajectory``): ``t``, ``q``, ``u`` (applied q̇ after
-saturation), ``p``, ``e`` = p − p_d, ``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
+saturation), ``p``, ``p_meas`` (the pixels the controller used: p itself in the ideal loop;
+with a sensing model the last frame's measurement, HELD between frames, not NaN), ``e`` = p − p_d, ``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
 ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (Θ̃ = Θ − Θ̂ with the TRUE Θ, Γ⁻¹ of the state; NaN for laws without one),
 ``scale`` (saturation factor), ``proj_active``, ``rms`` (RMS pixel error per point
 sqrt(Σ_i|e_i|²/N)), ``pred_rms`` (same of p − p̂). Sample n is the state at t = n·dt and the
@@ -372,7 +378,10 @@ def simulate(scenario: Scenario | str | os.PathLike[str], backend: Any = "c",
     never), ``pred_rms_final``, ``max_abs_u``, ``min_z_hat``, ``min_z``, ``projection_steps``,
     ``sign_flips``, ``v_increases``, ``events``, ``wall_s``, ``backend``, ``controller``,
     ``steps``, ``log_every`` and more (k, α, Γ(0) factor, stability numbers, σ minima,
-    thresholds, ``provenance`` when the backend reports it).
+    thresholds, ``provenance`` when the backend reports it), the verdicts of
+    :mod:`~vsgen.runtime.sim.verdicts` (``pose_error_m``, ``pose_error_deg``,
+    ``joint_error_rad``, ``max_retreat_m``, ``saturated_fraction``, ``progress_rate``,
+    ``retreated_at``), ``joint_limit_hits`` and ``sensing`` (the sensing keys, or null).
     """
     return Simulation(scenario, backend, controller, thresholds, log_every).run(
         progress, stop_event, interruptible)
