@@ -25,23 +25,27 @@ enum {
 };
 
 typedef int (*casadi_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
-typedef int (*casadi_work_fn)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+/* the larger of *w_best, *iw_best and one generated function's work needs */
+static void need(int (*work_fn)(casadi_int*, casadi_int*, casadi_int*, casadi_int*),
+                 int* w_best, int* iw_best) {
+  casadi_int a, r, iw, w;
+  work_fn(&a, &r, &iw, &w);
+  if ((int)w > *w_best) *w_best = (int)w;
+  if ((int)iw > *iw_best) *iw_best = (int)iw;
+}
 
-static const casadi_work_fn WORK_FNS[] = {
-  vsgen_fixed_camera_fkine_work, vsgen_fixed_camera_jacob0_work, vsgen_fixed_camera_pixels_work, vsgen_fixed_camera_control_work,
-  vsgen_fixed_camera_predict_work, vsgen_fixed_camera_regressors_work, vsgen_fixed_camera_depth_regressor_work,
-  vsgen_fixed_camera_interaction_work};
-
-/* the largest work need of the generated functions used here (w when want_w, else iw) */
+/* the largest work need of the generated functions used here (w when want_w, else iw); no
+ * table of function pointers, so nothing lands in writable (relocated) storage */
 static int casadi_need(int want_w) {
-  int i, best = 1;
-  for (i = 0; i < (int)(sizeof(WORK_FNS) / sizeof(WORK_FNS[0])); ++i) {
-    casadi_int a, r, iw, w;
-    WORK_FNS[i](&a, &r, &iw, &w);
-    if (want_w && (int)w > best) best = (int)w;
-    if (!want_w && (int)iw > best) best = (int)iw;
-  }
-  return best;
+  int w = 1, iw = 1;
+  need(vsgen_fixed_camera_fkine_work, &w, &iw);
+  need(vsgen_fixed_camera_jacob0_work, &w, &iw);
+  need(vsgen_fixed_camera_pixels_work, &w, &iw);
+  need(vsgen_fixed_camera_control_work, &w, &iw);
+  need(vsgen_fixed_camera_predict_work, &w, &iw);
+  need(vsgen_fixed_camera_regressors_work, &w, &iw);
+  need(vsgen_fixed_camera_depth_regressor_work, &w, &iw);
+  return want_w ? w : iw;
 }
 
 int vsgen_fixed_camera_sensing_work_size(void) { return W_CASADI + casadi_need(1); }
