@@ -171,3 +171,47 @@ def test_status_order():
     assert final_status(50.0, None, True) == "stalled"
     assert final_status(50.0, None, False) == "not_converged"
     assert final_status(50.0, "features_lost", False, retreated=True) == "features_lost"
+
+
+def _push_out(monkeypatch, points, from_frame=0):
+    """Frames from ``from_frame`` on see ``points`` (0-based) 10^4 px off the image."""
+    import dataclasses
+
+    from vsgen.runtime.laws import sampled as laws_sampled
+    real = laws_sampled.make_plan
+
+    def plan(*a, **k):
+        p = real(*a, **k)
+        noise = p.pixel_noise.copy()
+        for i in points:
+            noise[from_frame:, 2 * i] += 1e4
+        return dataclasses.replace(p, pixel_noise=noise)
+    monkeypatch.setattr(laws_sampled, "make_plan", plan)
+
+
+def test_a_feature_outside_the_image_drops_out_of_the_control(monkeypatch):
+    """With on_fov_exit = "continue" a feature the camera does not see has e = 0 in (27): u is
+    the command with that feature at its goal."""
+    _push_out(monkeypatch, [1])
+    s = s1(**{"monitors.on_fov_exit": "continue", "integrator.T": 0.01})
+    sim = Simulation(s, backend="numpy")
+    loop = sim.controller.loop()
+    state = sim.controller.initial_state(loop)
+    _, info = loop.step(state, 1e-3)
+    assert info["n_visible"] == 3
+    be = sim.be
+    R, x = be.fkine(s.q0, s.dh)
+    p_use = np.array(info["p"], float)
+    p_use[2:4] = s.p_d[2:4]
+    u_ref = be.control(R, x, be.jacob0(s.q0, s.dh), p_use, s.p_d, sim.theta_hat0, s.controller.k)
+    u_all = be.control(R, x, be.jacob0(s.q0, s.dh), info["p"], s.p_d, sim.theta_hat0, s.controller.k)
+    u_ref = u_ref * min(1.0, s.controller.u_max / np.max(np.abs(u_ref)))
+    assert np.allclose(info["u"], u_ref, rtol=1e-12) and not np.allclose(info["u"], u_all)
+
+
+def test_features_lost_stops_the_run(monkeypatch):
+    _push_out(monkeypatch, [0, 2], from_frame=3)
+    s = s1(**{"monitors.on_fov_exit": "continue", "camera.rate_hz": 100, "integrator.T": 0.2})
+    r = simulate(s, backend="numpy")
+    assert r.summary["status"] == "features_lost"
+    assert r.summary["t_end"] == pytest.approx(0.03)
