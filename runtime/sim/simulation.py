@@ -137,6 +137,8 @@ class Simulation:
         self.scenario, self.law, self.be, self.log_every = s, law, be, log_every
         self.backend_name = str(getattr(be, "name", backend))
         self.dt, self.method = float(s.integrator.dt), s.integrator.method
+        # a command held over a frame maps e to (I − h·k·A)e: the explicit Euler limit applies
+        self.stability_method = "euler" if s.sensing.active else self.method
         self.n_steps = max(1, int(round(s.integrator.T / self.dt)))
         cls = laws.get(law)
         self.monitor = mon = HealthMonitor(width=s.width, height=s.height, n_points=s.n_points,
@@ -152,7 +154,7 @@ class Simulation:
                       "(points.x_p) lie on one line: the feature set is close to degenerate")
         self.controller: Controller = cls(s, be, st, self.dt)
         number, what = self.controller.stability()
-        mon.pre_run(method=self.method, stability_number=number, what=what, z0=st.z0,
+        mon.pre_run(method=self.stability_method, stability_number=number, what=what, z0=st.z0,
                     **self.controller.pre_run_args())
         self._pre_run_monitor: HealthMonitor | None = None
 
@@ -352,7 +354,7 @@ class Simulation:
             "backend": self.backend_name, "method": self.method, "dt": self.dt,
             "T": self.n_steps * self.dt, "log_every": self.log_every,
             **stats.summary(), **self.controller.summary_fields(),
-            "stability_limit": STABILITY_LIMIT[self.method],
+            "stability_limit": STABILITY_LIMIT[self.stability_method],
             "sign_flipped_at_start": self.sign_flipped_at_start,
             "interrupted": interrupted, "wall_s": wall, "events": list(mon.events),
             **verdict, "joint_limit_hits": mon.joint_limit_hits,
