@@ -346,6 +346,7 @@ class Simulation:
         verdict["saturated_fraction"] = stats.saturated_fraction
         for ev in verdict_events:
             mon.event(ev["time"], ev["kind"], ev["detail"])
+        mon.events.sort(key=lambda ev: ev["time"])      # stable: same-time events keep order
         status = final_status(stats.rms_final, mon.stop, mon.stalled or verdict["progress_stalled"],
                               interrupted, retreated=verdict["retreated_at"] is not None)
         out: dict[str, Any] = {
