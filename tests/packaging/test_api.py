@@ -21,7 +21,7 @@ def run():
 
 
 def test_scenarios_and_load_scenario(tmp_path: Path) -> None:
-    assert vsgen.scenarios() == ("S1", "S2")
+    assert vsgen.scenarios()[:2] == ("S1", "S2") and "S1_ROT180" in vsgen.scenarios()
     s = vsgen.load_scenario("S2")
     assert s.configuration == "fixed_camera" and s.n_points == 4
     f = tmp_path / "my.toml"
