@@ -57,7 +57,11 @@ def test_the_issue_command_on_the_c_backend(tmp_path):
     assert rc in (0, 1)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["backend"] == "c" and summary["sensing"]["camera"]["rate_hz"] == 30
-    assert summary["status"] == "not_converged" and not summary["success"]
+    # S1's gain is far above the stability limit of a 30 Hz loop: said before the run, and the
+    # run, stuck far from the goal, is judged stalled (not merely slow)
+    assert summary["status"] == "stalled" and not summary["success"]
+    assert "gain_above_stability_limit" in summary["event_counts"]
+    assert summary["stability_number"] > summary["stability_limit"]
     for key in ("pose_error_m", "pose_error_deg", "joint_error_rad", "max_retreat_m",
                 "saturated_fraction", "joint_limit_hits"):
         assert key in summary
