@@ -11,12 +11,18 @@ The law (``controller`` overrides ``scenario.controller.law``) is a class of
 :mod:`vsgen.runtime.laws`, looked up by name; it sets up its gains and builds the loop that this
 driver integrates in chunks, checking every sample with the monitors and logging the samples.
 
+With a sensing model (``scenario.sensing.active``: a camera rate, latency, noise, lens
+distortion, joint limits or noise, ``on_fov_exit = "continue"``) the law's loop is the
+camera-rate loop of :mod:`vsgen.runtime.backends.sampled` (in C on the C backend for the
+adaptive law); without one, the ideal loop runs unchanged.
+
 Initial condition: Θ = ``be.theta`` of the true camera and points; Θ̂(0) of the estimate.
 Sign-branch guard (``controller.sign_guard``): when every predicted depth is negative,
 Θ̂ → −Θ̂ (an event), at t = 0 and, for the laws that adapt Θ̂, during the run.
 
 Logged per sample (keys of ``SimResult.trajectory``): ``t``, ``q``, ``u`` (applied q̇ after
-saturation), ``p``, ``e`` = p − p_d, ``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
+saturation), ``p``, ``p_meas`` (the pixels the controller used: p itself in the ideal loop;
+with a sensing model the last frame's measurement, HELD between frames, not NaN), ``e`` = p − p_d, ``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
 ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (Θ̃ = Θ − Θ̂ with the TRUE Θ, Γ⁻¹ of the state; NaN for laws without one),
 ``scale`` (saturation factor), ``proj_active``, ``rms`` (RMS pixel error per point
 sqrt(Σ_i|e_i|²/N)), ``pred_rms`` (same of p − p̂). Sample n is the state at t = n·dt and the
@@ -46,6 +52,11 @@ from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, 
 from vsgen.runtime.sim.result import SimResult
 from vsgen.runtime.sim.stats import RMS_TIMES, RunStats
 from vsgen.runtime.sim.trajlog import TRAJECTORY_KEYS, LogSize, TrajectoryLog, log_size
+from vsgen.runtime.sim.verdicts import VerdictThresholds, verdict_fields
+
+POSE_SAMPLES = VerdictThresholds().max_pose_samples   # the verdicts' grid of samples
+
+SENSING_ROW_KEYS = ("p_meas", "n_visible", "limit_hits")   # rows of the camera-rate loop only
 
 __all__ = ["simulate", "Simulation", "SimResult", "BACKENDS", "RMS_TIMES", "group_gamma0",
            "auto_alpha", "saturate", "rms_per_point", "TRAJECTORY_KEYS"]
@@ -127,11 +138,15 @@ class Simulation:
         self.scenario, self.law, self.be, self.log_every = s, law, be, log_every
         self.backend_name = str(getattr(be, "name", backend))
         self.dt, self.method = float(s.integrator.dt), s.integrator.method
+        # a command held over a frame maps e to (I − h·k·A)e: the explicit Euler limit applies
+        self.stability_method = "euler" if s.sensing.active else self.method
         self.n_steps = max(1, int(round(s.integrator.T / self.dt)))
         cls = laws.get(law)
         self.monitor = mon = HealthMonitor(width=s.width, height=s.height, n_points=s.n_points,
                                            dt=self.dt, thresholds=thresholds,
-                                           watch_v=cls.watch_v)
+                                           watch_v=cls.watch_v,
+                                           fov_continue=s.sensing.on_fov_exit == "continue",
+                                           chatter=not s.sensing.noisy)
         self.start, self.sign_flipped_at_start = _start(s, be, mon)
         st = self.start
         check_rank(s, be, st.R_r, st.x_r, st.J, st.p0, st.theta)
@@ -140,7 +155,7 @@ class Simulation:
                       "(points.x_p) lie on one line: the feature set is close to degenerate")
         self.controller: Controller = cls(s, be, st, self.dt)
         number, what = self.controller.stability()
-        mon.pre_run(method=self.method, stability_number=number, what=what, z0=st.z0,
+        mon.pre_run(method=self.stability_method, stability_number=number, what=what, z0=st.z0,
                     **self.controller.pre_run_args())
         self._pre_run_monitor: HealthMonitor | None = None
 
@@ -170,7 +185,8 @@ class Simulation:
             self.monitor = copy.deepcopy(self._pre_run_monitor)
         s = self.scenario
         log = TrajectoryLog(self.n_steps, self.log_every, s.n_points, self.theta.size, len(s.q0))
-        stats = RunStats(self.dt, self.n_steps * self.dt)
+        stats = RunStats(self.dt, self.n_steps * self.dt,
+                         grid_stride=math.ceil((self.n_steps + 1) / (POSE_SAMPLES - 1)))
         bar = None
         if progress:
             from tqdm.auto import tqdm  # noqa: PLC0415 (a widget in notebooks)
@@ -207,6 +223,9 @@ class Simulation:
                 "s": np.array([state.s]), "scale": np.array([info["scale"]]),
                 "proj_active": np.array([info["proj_active"]]),
                 **{key: np.asarray(info[key])[None] for key in ("u", "p", "z", "p_hat", "z_hat")}}
+        for key in SENSING_ROW_KEYS:
+            if key in info:
+                logs[key] = np.asarray(info[key])[None]
         return state, logs, None
 
     def _rows(self, i: int, logs: dict[str, NDArray[Any]] | None) -> dict[str, NDArray[Any]]:
@@ -218,6 +237,10 @@ class Simulation:
         n = len(logs["s"])
         rows = {k: logs[k] for k in ("q", "u", "p", "p_hat", "z", "z_hat", "theta_hat", "scale",
                                      "proj_active")}
+        for key in SENSING_ROW_KEYS:
+            if key in logs:
+                rows[key] = logs[key]
+        rows["p_meas"] = logs.get("p_meas", logs["p"])   # the ideal loop sees the true pixels
         rows.update(
             t=(i + np.arange(n)) * self.dt, e=E,
             V=0.5 * np.sum(logs["z"] * (E2[:, 0::2] + E2[:, 1::2]), axis=1) + 0.5 * logs["s"],
@@ -234,6 +257,7 @@ class Simulation:
         sample, isfinite, watch_v = mon.sample, math.isfinite, self.controller.watch_v
         Q, P, Z, U, V = rows["q"], rows["p"], rows["z"], rows["u"], rows["V"]
         R, UI, PA, TH = rows["rms"], rows["uinf"], rows["proj_active"], rows["theta_hat"]
+        NV, LH = rows.get("n_visible"), rows.get("limit_hits")
         for j in range(upto):
             if stop_event is not None and stop_event.is_set():
                 return j, "interrupted"
@@ -242,6 +266,8 @@ class Simulation:
             q = Q[j]
             stop = sample(t, P[j], Z[j], float(R[j]), U[j], float(UI[j]),
                           float(V[j]) if watch_v else None, isfinite(float(q.sum())), int(PA[j]))
+            if stop is None and NV is not None:
+                stop = mon.sensing(t, int(NV[j]), int(LH[j]), q)
             if stop is not None:
                 return j + 1, stop
             if ii % period == 0:
@@ -318,16 +344,24 @@ class Simulation:
     # ------------------------------------------------------------ summary
     def _summary(self, stats: RunStats, interrupted: bool, wall: float) -> dict[str, Any]:
         s, mon = self.scenario, self.monitor
-        status = final_status(stats.rms_final, mon.stop, mon.stalled, interrupted)
+        verdict, verdict_events = verdict_fields(s, stats.verdict_samples())
+        verdict["saturated_fraction"] = stats.saturated_fraction
+        for ev in verdict_events:
+            mon.event(ev["time"], ev["kind"], ev["detail"])
+        mon.events.sort(key=lambda ev: ev["time"])      # stable: same-time events keep order
+        status = final_status(stats.rms_final, mon.stop, mon.stalled or verdict["progress_stalled"],
+                              interrupted, retreated=verdict["retreated_at"] is not None)
         out: dict[str, Any] = {
             "status": status, "success": status in SUCCESS, "scenario": s.name,
             "configuration": s.configuration, "controller": self.law,
             "backend": self.backend_name, "method": self.method, "dt": self.dt,
             "T": self.n_steps * self.dt, "log_every": self.log_every,
             **stats.summary(), **self.controller.summary_fields(),
-            "stability_limit": STABILITY_LIMIT[self.method],
+            "stability_limit": STABILITY_LIMIT[self.stability_method],
             "sign_flipped_at_start": self.sign_flipped_at_start,
             "interrupted": interrupted, "wall_s": wall, "events": list(mon.events),
+            **verdict, "joint_limit_hits": mon.joint_limit_hits,
+            "sensing": s.sensing.to_input() if s.sensing.active else None,
         }
         if out["u_max"] is None:
             out["u_max"] = "none"
@@ -349,7 +383,10 @@ def simulate(scenario: Scenario | str | os.PathLike[str], backend: Any = "c",
     never), ``pred_rms_final``, ``max_abs_u``, ``min_z_hat``, ``min_z``, ``projection_steps``,
     ``sign_flips``, ``v_increases``, ``events``, ``wall_s``, ``backend``, ``controller``,
     ``steps``, ``log_every`` and more (k, α, Γ(0) factor, stability numbers, σ minima,
-    thresholds, ``provenance`` when the backend reports it).
+    thresholds, ``provenance`` when the backend reports it), the verdicts of
+    :mod:`~vsgen.runtime.sim.verdicts` (``pose_error_m``, ``pose_error_deg``,
+    ``joint_error_rad``, ``max_retreat_m``, ``saturated_fraction``, ``progress_rate``,
+    ``retreated_at``), ``joint_limit_hits`` and ``sensing`` (the sensing keys, or null).
     """
     return Simulation(scenario, backend, controller, thresholds, log_every).run(
         progress, stop_event, interruptible)

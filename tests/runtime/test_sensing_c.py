@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends.sampling import make_plan
 from vsgen.runtime.io.simulate_cli import simulate_main
@@ -47,7 +46,7 @@ def test_c_numpy_and_casadi_agree_for_the_same_seed(name):
         assert ref["q"][:, 5].min() >= 0.75 - 1e-12
 
 
-def test_the_issue_command_on_the_c_backend(tmp_path, capsys):
+def test_the_issue_command_on_the_c_backend(tmp_path):
     """`vsgen simulate S1 --set camera.rate_hz=30 --set camera.latency_s=0.033 --set
     camera.noise_px=0.5`: p_meas − p has σ = 0.5 px at the frames, changes only at frame
     times and lags by the latency; the summary carries the verdict fields."""
@@ -58,6 +57,11 @@ def test_the_issue_command_on_the_c_backend(tmp_path, capsys):
     assert rc in (0, 1)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["backend"] == "c" and summary["sensing"]["camera"]["rate_hz"] == 30
+    # S1's gain is far above the stability limit of a 30 Hz loop: said before the run, and the
+    # run, stuck far from the goal, is judged stalled (not merely slow)
+    assert summary["status"] == "stalled" and not summary["success"]
+    assert "gain_above_stability_limit" in summary["event_counts"]
+    assert summary["stability_number"] > summary["stability_limit"]
     for key in ("pose_error_m", "pose_error_deg", "joint_error_rad", "max_retreat_m",
                 "saturated_fraction", "joint_limit_hits"):
         assert key in summary
@@ -72,7 +76,6 @@ def test_the_issue_command_on_the_c_backend(tmp_path, capsys):
     resid = T["p_meas"][frames] - T["p"][np.maximum(frames - 33, 0)]
     assert abs(float(np.std(resid)) - 0.5) < 0.03
     assert abs(float(np.mean(resid))) < 0.03
-    # without the lag the residual is much larger where the image moves
-    early = frames[(frames > 33) & (frames < 1000)]
+    early = frames[(frames > 33) & (frames < 1000)]      # without the lag: far off while moving
     lagless = T["p_meas"][early] - T["p"][early]
     assert np.std(lagless) > 2 * np.std(resid)
