@@ -175,18 +175,19 @@ def _limits(arm: Arm, rob: Mapping[str, Any]) -> Arm:
                      f"a 2x{n} list of lists [[lower...], [upper...]] (rad)")
         field = "robot.qlim"
     elif "q_min" in rob or "q_max" in rob:
+        given = {k: _joint_list(rob[k], f"robot.{k}", n) for k in ("q_min", "q_max") if k in rob}
         for k in ("q_min", "q_max"):
-            if k not in rob:
+            if k not in given:
                 raise ScenarioError(f"robot.{k}", "missing (q_min and q_max go together)")
-        lim = np.array([_joint_list(rob[k], f"robot.{k}", n) for k in ("q_min", "q_max")])
-        field = "robot.q_min"
+        lim = np.array([given["q_min"], given["q_max"]])
+        field = "robot.q_max"
     else:
         return arm
     bad = np.flatnonzero(lim[0] >= lim[1])
     if bad.size:
         j = int(bad[0])
-        raise ScenarioError(field, f"joint {j + 1}: the lower limit {lim[0, j]!r} must be below "
-                                   f"the upper {lim[1, j]!r}")
+        raise ScenarioError(field, f"joint {j + 1}: the lower limit {float(lim[0, j])!r} must be below "
+                                   f"the upper {float(lim[1, j])!r}")
     return dataclasses.replace(arm, qlim=lim)
 
 
@@ -204,7 +205,8 @@ def read_arm(d: Mapping[str, Any], base_dir: Path | None = None) -> tuple[Arm, s
 
 def arm_record(arm: Arm, label: str) -> dict[str, Any]:
     """The RESOLVED ``robot`` table: a ``dh``/``mdh`` table with ``base``/``tool`` 4×4, or a
-    ``chain`` (pre, post, offset; base and tool folded in), and ``q_min``/``q_max`` if any.
+    ``chain`` (pre, post, offset; base and tool folded in), and the model's limits as ``qlim``
+    (enforced limits are ``q_min``/``q_max``, written by the sensing model).
     ``read_arm`` of it rebuilds an equal arm."""
     out: dict[str, Any] = {"name": label}
     if isinstance(arm, DH):
@@ -215,5 +217,5 @@ def arm_record(arm: Arm, label: str) -> dict[str, Any]:
         out["chain"] = {"pre": arm.pre.tolist(), "post": arm.post.tolist(),
                         "offset": arm.offset.tolist()}
     if arm.qlim is not None:
-        out["q_min"], out["q_max"] = arm.qlim[0].tolist(), arm.qlim[1].tolist()
+        out["qlim"] = arm.qlim.tolist()
     return out

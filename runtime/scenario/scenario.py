@@ -178,12 +178,18 @@ class Scenario:
 
     __hash__ = None  # type: ignore[assignment]
 
+    def _robot_record(self) -> dict[str, Any]:
+        rob = arm_record(self.arm, self.robot_name)
+        if self.sensing.q_min is not None or self.sensing.q_max is not None:
+            rob.pop("qlim", None)   # enforced limits: q_min/q_max, in the sensing tables
+        return rob
+
     def to_dict(self) -> dict[str, Any]:
         """The RESOLVED form: JSON-serialisable, explicit matrices, x_p as N rows."""
         return {
             "name": self.name, "description": self.description,
             "configuration": self.configuration,
-            "robot": arm_record(self.arm, self.robot_name),
+            "robot": self._robot_record(),
             "camera": {"width": self.width, "height": self.height},
             "truth": {"A_bar": self.A_bar.tolist(), "R_c": self.R_c.tolist(),
                       "p_c": self.p_c.tolist(), "x_p": self.x_p.T.tolist()},
@@ -552,7 +558,7 @@ def _builtin_as_table(rob: dict[str, Any], key: str, dotted: str) -> None:
     rob.setdefault("base", arm.base.tolist())
     rob.setdefault("tool", arm.tool.tolist())
     if arm.qlim is not None and not any(k in rob for k in ("qlim", "q_min", "q_max")):
-        rob["q_min"], rob["q_max"] = arm.qlim[0].tolist(), arm.qlim[1].tolist()
+        rob["qlim"] = arm.qlim.tolist()
 
 
 def with_overrides(base: Scenario | Mapping[str, Any], overrides: Mapping[str, Any],

@@ -91,7 +91,7 @@ def test_base_and_tool_as_matrix_or_xyz_rpy():
     ({"name": "ur5", "qlim": [[0] * 6]}, "robot.qlim"),
     ({"name": "ur5", "q_min": [0] * 6}, "robot.q_max"),
     ({"name": "ur5", "q_min": [0] * 6, "q_max": [1] * 5}, "robot.q_max"),
-    ({"name": "ur5", "q_min": [0] * 6, "q_max": [1, 1, 1, 0, 1, 1]}, "robot.q_min"),
+    ({"name": "ur5", "q_min": [0] * 6, "q_max": [1, 1, 1, 0, 1, 1]}, "robot.q_max"),
     ({"name": "ur5", "qlim": [[0] * 6, [1] * 6], "q_min": [0] * 6}, "robot.qlim"),
     ({"name": "ur5", "base_link": "a"}, "robot.base_link"),
     ({"urdf": 3, "base_link": "a", "tip_link": "b"}, "robot.urdf"),
@@ -163,7 +163,7 @@ def test_resolved_form_round_trips_mdh(tmp_path):
     s = sc.from_input(new_input("panda", PANDA_Q))
     rec = s.to_dict()["robot"]
     assert "mdh" in rec and rec["tool"] == ARMS["panda"].tool.tolist()
-    assert rec["q_min"] == ARMS["panda"].qlim[0].tolist()
+    assert rec["qlim"][0] == ARMS["panda"].qlim[0].tolist()
     _round_trip(s, tmp_path)
 
 

@@ -38,8 +38,11 @@ def test_limits_are_checked_against_each_other_and_the_start():
         s1(**{"robot.q_min": [-1.0] * 6, "robot.q_max": [1, 1, 1, 1, 1, -2]})
     assert e.value.field == "robot.q_max" and "joint 6" in e.value.detail
     with pytest.raises(ScenarioError) as e:
-        s1(**{"robot.q_max": [3, 3, 3, 3, 3, 0.6]})          # q0[5] = 0.78
+        s1(**{"robot.q_min": [-3.0] * 6, "robot.q_max": [3, 3, 3, 3, 3, 0.6]})   # q0[5] = 0.78
     assert e.value.field == "start.q0"
+    with pytest.raises(ScenarioError) as e:   # limits come in pairs
+        s1(**{"robot.q_max": [3.0] * 6})
+    assert e.value.field == "robot.q_min"
     with pytest.raises(ScenarioError) as e:
         s1(**{"sensing.sede": 1})
     assert "did you mean 'seed'" in e.value.detail
