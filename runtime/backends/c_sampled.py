@@ -8,10 +8,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from vsgen.runtime.backends.base import BackendError, ClosedLoopState
-from vsgen.runtime.backends.c_backend import STATE_ORDER, CClosedLoop
-from vsgen.runtime.backends.sampled import SampledState, initial_aux
-from vsgen.runtime.backends.sampling import SamplingPlan
+
+from .base import BackendError, ClosedLoopState
+from .c_backend import STATE_ORDER, CClosedLoop
+from .sampled import SampledState, initial_aux
+from .sampling import SamplingPlan
 
 __all__ = ["CSampledLoop"]
 

@@ -23,9 +23,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from vsgen.runtime.backends.base import ClosedLoopState
-from vsgen.runtime.backends.closed_loop import project
-from vsgen.runtime.backends.sampling import (
+
+from .base import ClosedLoopState
+from .closed_loop import project
+from .sampling import (
     AUX,
     N_JOINTS,
     SamplingPlan,
@@ -166,7 +167,7 @@ class PythonSampledLoop:
             tt = self.theta - th
             wt = Wb @ (tt - delta)
             x[-1] = x[-1] - 2.0 * h * (c @ tt) + h * (c @ delta) + 2.0 * h * (wt @ wt)
-        return n_proj
+        return int(n_proj)
 
     # ------------------------------------------------------------ one step
     def _step(self, state: SampledState, dt: float) -> tuple[SampledState, dict[str, Any]]:

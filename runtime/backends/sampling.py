@@ -111,7 +111,8 @@ def measure(p_true: NDArray[np.float64], plan: SamplingPlan, frame: int) -> NDAr
     """What frame ``frame`` delivers from the true pixels it was taken at."""
     pm = distort(p_true, plan.A_bar, plan.k1, plan.k2) + plan.pixel_noise[frame]
     qz = plan.quantization_px
-    return qz * np.rint(pm / qz) if qz > 0.0 else pm
+    out: NDArray[np.float64] = qz * np.rint(pm / qz) if qz > 0.0 else pm
+    return out
 
 
 def visible(p_meas: NDArray[np.float64], plan: SamplingPlan) -> NDArray[np.bool_]:

@@ -27,16 +27,17 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence, TextIO
+from typing import Any, TextIO
 
 from vsgen.errors import BackendError, UsageError
+from vsgen.runtime import laws
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder, default_out_dir
 from vsgen.runtime.io.signals import sigterm_stops
-from vsgen.runtime.sim.resources import check_fits
-from vsgen.runtime import laws
 from vsgen.runtime.scenario import METHODS, Scenario, ScenarioError
+from vsgen.runtime.sim.resources import check_fits
 from vsgen.runtime.sim.simulation import BACKENDS, SimResult, Simulation
 
 __all__ = ["simulate_main", "scenario_main", "format_summary", "load_source", "write_run",

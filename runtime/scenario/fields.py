@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import difflib
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -115,7 +116,7 @@ def _array(x: Any, field: str, shape: tuple[int, ...], what: str) -> NDArray[np.
             ok = False
         else:
             flat = np.array(x, dtype=object).reshape(-1) if a.ndim == len(shape) else []
-            ok = (a.ndim == len(shape) and all(s in (-1, t) for s, t in zip(shape, a.shape))
+            ok = (a.ndim == len(shape) and all(s in (-1, t) for s, t in zip(shape, a.shape, strict=False))
                   and all(_is_num(v) for v in flat) and a.size > 0)
     if not ok:
         raise ScenarioError(field, f"must be {what}, got {x!r}")

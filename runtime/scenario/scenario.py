@@ -29,9 +29,10 @@ Tables and keys (``*`` = required; alternatives are separated by ``|``):
 * ``[start]*``: ``q0`` (n). ``[goal]*``: ``q_d`` (n) | ``p_d`` (2N) | both (they must agree to
   1e-6 px); with ``q_d``, ``p_d`` is the true projection at ``q_d``.
 * ``[controller]``: ``law`` (a registered law, :func:`vsgen.runtime.laws.names`: "adaptive" |
-  "ibvs_true" | "ibvs_wrong" | "transpose_frozen", default "adaptive"), ``k`` (1e-4), ``alpha`` (> 0 or "auto", default "auto"), ``epsilon``
-  (0.05), ``gamma0`` ("group" or gamma > 0, default "group"), ``gamma0_target`` (0.1),
-  ``u_max`` (> 0, or "none" for no limit, the default; 0 is refused), ``ibvs_gain`` (1.0), ``sign_guard`` (true).
+  "ibvs_true" | "ibvs_wrong" | "transpose_frozen", default "adaptive"), ``k`` (1e-4), ``alpha``
+  (> 0 or "auto", default "auto"), ``epsilon`` (0.05), ``gamma0`` ("group" or gamma > 0,
+  default "group"), ``gamma0_target`` (0.1), ``u_max`` (> 0, or "none" for no limit, the
+  default; 0 is refused), ``ibvs_gain`` (1.0), ``sign_guard`` (true).
 * ``[integrator]``: ``method`` ("rk4" | "euler", default "rk4"), ``dt`` (1e-3), ``T`` (10.0).
 
 The RESOLVED form (:meth:`Scenario.to_dict`, ``.json`` files) stores the truth and the estimate as
@@ -48,23 +49,42 @@ import json
 import math
 import os
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vsgen.runtime.model.camera import CONFIGURATIONS, A_bar as make_A_bar, mbar, project, rotation
+from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project, rotation
+from vsgen.runtime.model.camera import A_bar as make_A_bar
 from vsgen.runtime.model.kinematics import DH, Chain, fkine
 from vsgen.runtime.model.robots import ARMS
 from vsgen.runtime.scenario.arm import SOURCES, arm_record, read_arm
-from vsgen.runtime.scenario.sensing import SensingSettings, check_start_within_limits, parse_sensing
 from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
-    _ALTERNATIVES, _CONTROLLER_DEFAULTS, _INTEGRATOR_DEFAULTS, _KEYS, ROT_TOL, ScenarioError,
-    _array, _check_keys, _choice, _is_num, _num, _plain, _points, _pos_int, _ro, _rot, _table,
-    _unknown, _vec)
+    _ALTERNATIVES,
+    _CONTROLLER_DEFAULTS,
+    _INTEGRATOR_DEFAULTS,
+    _KEYS,
+    ROT_TOL,
+    ScenarioError,
+    _array,
+    _check_keys,
+    _choice,
+    _is_num,
+    _num,
+    _plain,
+    _points,
+    _pos_int,
+    _ro,
+    _rot,
+    _table,
+    _unknown,
+    _vec,
+)
+from vsgen.runtime.scenario.sensing import SensingSettings, check_start_within_limits, parse_sensing
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
            "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from vsgen.runtime.scenario.fields import ScenarioError, _is_num, _num, _pos_int
 
 __all__ = [
@@ -159,7 +160,7 @@ def check_start_within_limits(q0: NDArray[np.float64], s: SensingSettings) -> No
                              (s.q_max, "q_max", lambda q, b: q > b)):
         if bound is None:
             continue
-        for j, (q, b) in enumerate(zip(q0, bound)):
+        for j, (q, b) in enumerate(zip(q0, bound, strict=False)):
             if bad(q, b):
                 raise ScenarioError("start.q0", f"joint {j + 1} starts at {q:g} rad, beyond "
                                                 f"robot.{name} = {b:g}")

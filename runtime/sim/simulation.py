@@ -22,7 +22,8 @@ Sign-branch guard (``controller.sign_guard``): when every predicted depth is neg
 
 Logged per sample (keys of ``SimResult.trajectory``): ``t``, ``q``, ``u`` (applied q̇ after
 saturation), ``p``, ``p_meas`` (the pixels the controller used: p itself in the ideal loop;
-with a sensing model the last frame's measurement, HELD between frames, not NaN), ``e`` = p − p_d, ``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
+with a sensing model the last frame's measurement, HELD between frames, not NaN), ``e`` = p − p_d,
+``p_hat``, ``z``, ``z_hat``, ``theta_hat``, ``V`` =
 ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ (Θ̃ = Θ − Θ̂ with the TRUE Θ, Γ⁻¹ of the state; NaN for laws without one),
 ``scale`` (saturation factor), ``proj_active``, ``rms`` (RMS pixel error per point
 sqrt(Σ_i|e_i|²/N)), ``pred_rms`` (same of p − p̂). Sample n is the state at t = n·dt and the

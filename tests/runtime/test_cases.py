@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.simulate_cli import scenario_main
 from vsgen.runtime.model.camera import mbar, rotz

@@ -137,7 +137,7 @@ def test_arrays_are_read_only():
     s = sc.load("S1")
     with pytest.raises(ValueError):
         s.x_p[0, 0] = 1.0
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):
         s.name = "x"  # type: ignore[misc]
 
 
@@ -388,6 +388,7 @@ def test_resolved_form_rejects_unknown_keys():
 def test_resolved_json_with_run_record_loads(tmp_path):
     """A run's scenario.json carries a `run` table (backend, controller); it must load as is."""
     import json
+
     from vsgen.runtime import scenario as sc
     s1 = sc.load("S1")
     d = s1.to_dict()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends.closed_loop import PythonClosedLoop
 from vsgen.runtime.backends.sampled import PythonSampledLoop, exact_gamma_update

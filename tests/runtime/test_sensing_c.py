@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends.sampling import make_plan
 from vsgen.runtime.io.simulate_cli import simulate_main

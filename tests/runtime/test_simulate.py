@@ -15,16 +15,23 @@ import tomllib
 import numpy as np
 import pytest
 
-from vsgen.runtime.sim import monitors
-from vsgen.runtime.io import simulate_cli
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends import load_backend
-from vsgen.runtime.sim.monitors import HealthMonitor, Thresholds, final_status
+from vsgen.runtime.io import simulate_cli
 from vsgen.runtime.io.output import PARTIAL_MARKER
-from vsgen.runtime.scenario import ScenarioError
-from vsgen.runtime.sim.simulation import (TRAJECTORY_KEYS, Simulation, auto_alpha, group_gamma0,
-                                    rms_per_point, saturate, simulate)
 from vsgen.runtime.io.simulate_cli import load_source, parse_set, scenario_main, simulate_main
+from vsgen.runtime.scenario import ScenarioError
+from vsgen.runtime.sim import monitors
+from vsgen.runtime.sim.monitors import HealthMonitor, Thresholds, final_status
+from vsgen.runtime.sim.simulation import (
+    TRAJECTORY_KEYS,
+    Simulation,
+    auto_alpha,
+    group_gamma0,
+    rms_per_point,
+    saturate,
+    simulate,
+)
 
 SHORT = 0.2
 FIGURES = {"image_plane.png", "errors.png", "depths.png", "joint_rates.png", "lyapunov.png"}

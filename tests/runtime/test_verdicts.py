@@ -7,8 +7,14 @@ import pytest
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.model.camera import mbar
 from vsgen.runtime.model.kinematics import fkine
-from vsgen.runtime.sim.verdicts import (VerdictThresholds, camera_poses, progress_stalled,
-                                        retreat_index, verdict_fields, wrap_angle)
+from vsgen.runtime.sim.verdicts import (
+    VerdictThresholds,
+    camera_poses,
+    progress_stalled,
+    retreat_index,
+    verdict_fields,
+    wrap_angle,
+)
 
 TH = VerdictThresholds()
 
