@@ -10,7 +10,6 @@ configuration, a folder that is not a generated tree).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import sys
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from vsgen.errors import BackendError, FieldError, OutputError, UsageError
+from vsgen.runtime.io.cli_args import Parser
 
 TEMPLATES = Path(__file__).parent / "export_templates"
 REFERENCE_SCENARIO = {"camera_in_hand": "S1", "fixed_camera": "S2"}
@@ -123,13 +123,10 @@ def export(out: Path, configuration: str, generated: Path | None = None) -> list
     return written
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(message)
 
 
 def export_c_main(argv: Sequence[str]) -> int:
-    ap = _Parser(prog="vsgen export-c", description=__doc__.splitlines()[0])
+    ap = Parser(prog="vsgen export-c", description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path, help="target folder (created if missing)")
     ap.add_argument("--configuration", default="camera_in_hand",
                     help="camera_in_hand (default; example: S1) or fixed_camera (example: S2)")

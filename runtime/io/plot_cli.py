@@ -7,24 +7,21 @@ A folder that is not a run folder: one line on stderr, exit 2.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
 from vsgen.errors import OutputError, UsageError
+from vsgen.runtime.io.cli_args import Parser, asks_help
 
 __all__ = ["plot_main"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(message)
 
 
-def _parser() -> _Parser:
-    p = _Parser(prog="vsgen plot", description="Redraw every figure of a run folder written "
+def _parser() -> Parser:
+    p = Parser(prog="vsgen plot", description="Redraw every figure of a run folder written "
                 "by `vsgen simulate`.")
     p.add_argument("folder", help="a run folder (trajectory.npz, summary.json, scenario.json)")
     p.add_argument("--out", default=None, help="where to write the PNGs (default: the run folder)")
@@ -37,7 +34,7 @@ def plot_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
     out, err = stdout or sys.stdout, stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
-    if any(a in ("-h", "--help") for a in argv):
+    if asks_help(argv):
         out.write(parser.format_help())
         return 0
     try:

@@ -8,12 +8,12 @@ Bad options: one line ``vsgen scenario new: --OPTION: message`` on stderr, exit 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
 from typing import Any, TextIO
 
+from vsgen.runtime.io.cli_args import ArgumentError, Parser, asks_help
 from vsgen.runtime.model.camera import CONFIGURATIONS
 from vsgen.runtime.scenario.builder import DEFAULTS, REFERENCE, new_input
 from vsgen.runtime.scenario.fields import ScenarioError
@@ -30,18 +30,13 @@ _OPTIONS = {"robot": "--robot", "q_d": "--q-d", "points": "--points", "size": "-
             "start.q0": "--start-offset", "goal": "--size/--distance"}
 
 
-class _UsageError(Exception):
-    pass
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _UsageError(message)
 
 
-def _parser() -> _Parser:
+def _parser() -> Parser:
     c, f = DEFAULTS["camera_in_hand"], DEFAULTS["fixed_camera"]
-    p = _Parser(prog="vsgen scenario new", description="Print a new scenario (TOML) for any "
+    p = Parser(prog="vsgen scenario new", description="Print a new scenario (TOML) for any "
                 "arm: the target is placed in front of the camera at q_d as in the reference "
                 "scenarios (S1 camera in hand, S2 fixed camera), whose camera, wrong "
                 "calibration, controller and integrator are the defaults.")
@@ -79,7 +74,7 @@ def _floats(text: str | None, option: str) -> list[float] | None:
     try:
         return [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise _UsageError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+        raise ArgumentError(f"{option}: expected comma-separated numbers, got {text!r}") from None
 
 
 def _pairs(items: Sequence[str], option: str) -> dict[str, Any]:
@@ -87,7 +82,7 @@ def _pairs(items: Sequence[str], option: str) -> dict[str, Any]:
     for item in items:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
-            raise _UsageError(f"{option}: expected KEY=VALUE, got {item!r}")
+            raise ArgumentError(f"{option}: expected KEY=VALUE, got {item!r}")
         try:
             out[key.strip()] = json.loads(raw)
         except json.JSONDecodeError:
@@ -112,7 +107,7 @@ def new_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
     out, err = stdout or sys.stdout, stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
-    if any(a in ("-h", "--help") for a in argv):
+    if asks_help(argv):
         out.write(parser.format_help())
         return 0
     try:
@@ -123,7 +118,7 @@ def new_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
                       start_offset=_floats(a.start_offset, "--start-offset"),
                       camera=_pairs(a.camera, "--camera"),
                       estimate=_pairs(a.estimate, "--estimate"), name=a.name)
-    except _UsageError as e:
+    except ArgumentError as e:
         err.write(f"vsgen scenario new: {e}\n")
         return 2
     except ScenarioError as e:

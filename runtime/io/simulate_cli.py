@@ -34,6 +34,7 @@ from typing import Any, TextIO
 from vsgen.errors import BackendError, UsageError
 from vsgen.runtime import laws
 from vsgen.runtime import scenario as sc
+from vsgen.runtime.io.cli_args import ArgumentError, Parser, asks_help
 from vsgen.runtime.io.output import OutputError, RunFolder, default_out_dir
 from vsgen.runtime.io.signals import sigterm_stops
 from vsgen.runtime.scenario import METHODS, Scenario, ScenarioError
@@ -46,17 +47,12 @@ __all__ = ["simulate_main", "scenario_main", "format_summary", "load_source", "w
 RUN_KEY = "run"  # extra table of scenario.json, stripped again when it is loaded here
 
 
-class _UsageError(Exception):
-    pass
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _UsageError(message)
 
 
-def _parser() -> _Parser:
-    p = _Parser(prog="vsgen simulate", description="Run a scenario in closed loop and write a "
+def _parser() -> Parser:
+    p = Parser(prog="vsgen simulate", description="Run a scenario in closed loop and write a "
                 "run folder (trajectory.npz, summary.json, scenario.json, figures).")
     p.add_argument("scenario", nargs="?", default="S1",
                    help="built-in name (S1, S2), a .toml file, or a scenario.json of an earlier "
@@ -98,7 +94,7 @@ def parse_set(items: Sequence[str]) -> dict[str, Any]:
         name, sep, raw = item.partition("=")
         name = name.strip()
         if not sep or not name:
-            raise _UsageError(f"--set needs FIELD=VALUE, got {item!r}")
+            raise ArgumentError(f"--set needs FIELD=VALUE, got {item!r}")
         raw = raw.strip()
         try:
             value = json.loads(raw)
@@ -219,13 +215,13 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     out, err = stdout or sys.stdout, stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
-    if any(a in ("-h", "--help") for a in argv):
+    if asks_help(argv):
         out.write(parser.format_help())
         return 0
     try:
         args = parser.parse_args(argv)
         rf, sim = _prepare(args)
-    except _UsageError as e:
+    except ArgumentError as e:
         err.write(f"{parser.format_usage()}vsgen simulate: {e}\n")
         return 2
     except (ScenarioError, OutputError, UsageError) as e:
@@ -274,7 +270,7 @@ def _prepare(args: argparse.Namespace) -> tuple[RunFolder, Simulation]:
     if overrides:
         scen = sc.with_overrides(scen, overrides)
     if args.log_every < 1:
-        raise _UsageError(f"--log-every must be a positive integer, got {args.log_every}")
+        raise ArgumentError(f"--log-every must be a positive integer, got {args.log_every}")
     folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
     rf = RunFolder(folder, force=args.force, unique=not args.out)
     from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (compiled on demand)
