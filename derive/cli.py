@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from .errors import DerivationError
+from .errors import DerivationError, VerificationError
 
 
 def verify_main(argv: list[str]) -> int:
@@ -40,10 +40,13 @@ def verify_main(argv: list[str]) -> int:
         print(verify.format_table(results))
         print(f"\n{len(results) - len(failed)} passed, {len(failed)} failed "
               f"({seconds:.1f} s, {args.points} points, {args.joints} joints)")
-    for r in failed:
-        print(f"vsgen verify: FAILED {r.identity} {r.equation} [{r.configuration}, {r.method}]: "
-              f"residual {r.residual:.3g}, expected {r.expected}", file=sys.stderr)
-    return 1 if failed else 0
+    try:
+        verify.require_all(results)
+    except VerificationError as exc:
+        for line in str(exc).split("; "):
+            print(f"vsgen verify: FAILED {line}", file=sys.stderr)
+        return exc.exit_code
+    return 0
 
 
 def derive_main(argv: list[str]) -> int:

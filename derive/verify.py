@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import symengine as se
 
+from .errors import VerificationError
 from .geometry import CONFIGURATIONS
 from .identities import Identity, identities
 from .model import Model
@@ -302,6 +303,16 @@ def run(configurations: list[str] | None = None, n_points: int = 4, n_states: in
         results += check_model(m, n_states=n_states, engine=engine)
         results.append(finite_difference_check(m, n_joints=n_joints))
     return results, time.perf_counter() - t0
+
+
+def require_all(results: list[CheckResult]) -> None:
+    """Raise :class:`VerificationError` naming every identity whose outcome differs from what
+    is expected of it (an erratum row that suddenly holds counts as a failure too)."""
+    failed = [r for r in results if not r.passed]
+    if failed:
+        raise VerificationError("; ".join(
+            f"{r.identity} {r.equation} [{r.configuration}, {r.method}]: residual "
+            f"{r.residual:.3g}, expected {r.expected}" for r in failed))
 
 
 def format_table(results: list[CheckResult]) -> str:

@@ -433,3 +433,19 @@ def test_sympy_reference_rebuild_of_21_and_33(models, name):
     wrong = (A * (m.config.mbar(R_c, R_r, x_r, p_c, x))).applyfunc(
         lambda e: ddt(e).subs({w[0]: -w[0], w[1]: -w[1], w[2]: -w[2]}, simultaneous=True))
     assert sp.expand(wrong[0] - W3theta[0].subs({sp.Symbol("u_1"): 0, sp.Symbol("ud_1"): 0})) != 0
+
+
+def test_require_all_raises_verification_error_naming_the_failures():
+    """The one place VerificationError comes from: a row whose outcome differs from its expectation."""
+    from vsgen.derive.verify import CheckResult, require_all
+    from vsgen.errors import VerificationError
+    fields = CheckResult.__dataclass_fields__
+    base = {name: None for name in fields}
+    ok = CheckResult(**{**base, "identity": "ok row", "equation": "(1)", "configuration": "c",
+                        "method": "numeric", "residual": 0.0, "expected": "holds", "passed": True})
+    bad = CheckResult(**{**base, "identity": "bad row", "equation": "(27)", "configuration": "c",
+                         "method": "numeric", "residual": 0.5, "expected": "holds", "passed": False})
+    require_all([ok])
+    with pytest.raises(VerificationError, match=r"bad row \(27\).*residual 0\.5") as e:
+        require_all([ok, bad])
+    assert e.value.exit_code == 1 and "ok row" not in str(e.value)
