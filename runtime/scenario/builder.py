@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vsgen.runtime import scenario as sc
 from vsgen.runtime.model.camera import CONFIGURATIONS, rotx, roty, rotz
 from vsgen.runtime.model.kinematics import fkine
-from vsgen.runtime.scenario import scenario as sc
 from vsgen.runtime.scenario.arm import read_arm
 from vsgen.runtime.scenario.fields import _ALTERNATIVES, _KEYS, ScenarioError, _unknown
 

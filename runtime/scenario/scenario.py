@@ -45,13 +45,9 @@ fields by their INPUT-form dotted names (a resolved dict is first converted: ``t
 from __future__ import annotations
 
 import copy
-import json
 import math
-import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -61,8 +57,7 @@ from numpy.typing import NDArray
 from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project, rotation
 from vsgen.runtime.model.camera import A_bar as make_A_bar
 from vsgen.runtime.model.kinematics import DH, Chain, fkine
-from vsgen.runtime.model.robots import ARMS
-from vsgen.runtime.scenario.arm import SOURCES, arm_record, read_arm
+from vsgen.runtime.scenario.arm import arm_record, read_arm
 from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
     _ALTERNATIVES,
     _CONTROLLER_DEFAULTS,
@@ -87,8 +82,7 @@ from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is par
 from vsgen.runtime.scenario.sensing import SensingSettings, check_start_within_limits, parse_sensing
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
-           "METHODS", "load", "from_input", "from_dict", "builtin_toml", "check_start",
-           "with_overrides", "replace", "builtin_descriptions"]
+           "METHODS", "from_input", "check_start"]
 
 BUILTIN = ("S1", "S2", "S1_ROT45", "S1_ROT90", "S1_ROT180", "S1_TZ", "S1_GENERAL", "S1_CAMERA",
            "S2_CAMERA")
@@ -420,185 +414,3 @@ def check_start(s: Scenario) -> None:
                 raise ScenarioError(field, f"true feature point {i + 1} is outside the "
                                     f"{s.width}x{s.height} image {when}: (u, v) = "
                                     f"({u:.1f}, {v:.1f})")
-
-
-# ---------------------------------------------------------------- resolved form, files
-_RESOLVED_KEYS = ("name", "description", "configuration", "robot", "camera", "truth",
-                  "estimate", "q0", "q_d", "p_d", "controller", "integrator", "sensing")
-
-
-def _resolved_to_input(d: Mapping[str, Any]) -> dict[str, Any]:
-    # "run" records how a run was made (backend, controller, version): not part of the scenario
-    for k in d:
-        if k == "run":
-            continue
-        if k not in _RESOLVED_KEYS:
-            raise ScenarioError(k, f"unknown key in a resolved scenario; allowed keys: "
-                                   f"{', '.join(_RESOLVED_KEYS)}")
-    t = d.get("truth")
-    if not isinstance(t, Mapping):
-        raise ScenarioError("truth", "missing or not a table")
-    for k in t:
-        if k not in ("A_bar", "R_c", "p_c", "x_p"):
-            raise ScenarioError(f"truth.{k}", "unknown key; allowed keys in truth: "
-                                              "A_bar, R_c, p_c, x_p")
-    cam = dict(d.get("camera") or {})
-    out: dict[str, Any] = {k: d[k] for k in ("name", "description", "configuration") if k in d}
-    out["robot"] = d.get("robot", {"name": "puma560"})
-    out["camera"] = {**cam, **{k: t[k] for k in ("A_bar", "R_c", "p_c") if k in t}}
-    out["points"] = {"x_p": t.get("x_p")}
-    out["estimate"] = dict(d.get("estimate") or {})
-    out["start"] = {"q0": d.get("q0")}
-    out["goal"] = {k: d[k] for k in ("q_d", "p_d") if d.get(k) is not None}
-    for k in ("controller", "integrator"):
-        if k in d:
-            out[k] = d[k]
-    for table, values in (d.get("sensing") or {}).items():   # the sensing model's input tables
-        out[table] = {**(out.get(table) or {}), **values}
-    ctl = out.get("controller")
-    if isinstance(ctl, Mapping) and _is_num(ctl.get("u_max")) and ctl["u_max"] == 0:
-        out["controller"] = {**ctl, "u_max": UNLIMITED}   # runs written when 0 meant "no limit"
-    return out
-
-
-def from_dict(d: Mapping[str, Any], check: bool = True) -> Scenario:
-    """Build a Scenario from the RESOLVED form (``to_dict``); an INPUT-form dict also works."""
-    d = _plain(d)
-    if not isinstance(d, dict):
-        raise ScenarioError("file", f"a scenario must be a table, got {type(d).__name__}")
-    return from_input(_resolved_to_input(d) if "truth" in d else d, check)
-
-
-def builtin_toml(name: str) -> str:
-    """The shipped TOML text of a built-in scenario ("S1", "S2", case-insensitive)."""
-    key = str(name).upper()
-    if key not in BUILTIN:
-        raise ScenarioError("file", f"unknown built-in scenario {name!r}; built-in: "
-                                    f"{', '.join(BUILTIN)}")
-    return resources.files("vsgen.runtime.scenario").joinpath("builtin", f"{key}.toml").read_text()
-
-
-def builtin_descriptions() -> dict[str, str]:
-    """Each built-in case's one-line description (its ``description`` key)."""
-    return {name: str(tomllib.loads(builtin_toml(name)).get("description", "")) for name in BUILTIN}
-
-
-def load(source: str | os.PathLike[str] | Mapping[str, Any], check: bool = True) -> Scenario:
-    """Load a built-in name, a .toml (input form) or .json (resolved form) file, or a dict."""
-    if isinstance(source, Mapping):
-        return from_dict(source, check)
-    path = Path(source)
-    if isinstance(source, str) and source.upper() in BUILTIN and not path.exists():
-        return from_input(tomllib.loads(builtin_toml(source)), check)
-    if not path.is_file():
-        raise ScenarioError("file", f"no such scenario file {str(path)!r} (built-in scenarios: "
-                                    f"{', '.join(BUILTIN)})")
-    suffix = path.suffix.lower()
-    try:
-        text = path.read_text(encoding="utf-8")
-        if suffix == ".toml":
-            data = tomllib.loads(text)
-        elif suffix == ".json":
-            data = json.loads(text)
-        else:
-            raise ScenarioError("file", f"{str(path)!r}: must end in .toml or .json")
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ScenarioError("file", f"{str(path)!r} is not valid {suffix[1:].upper()}: {e}") from None
-    try:
-        return from_dict(data, check) if suffix == ".json" else \
-            from_input(data, check, base_dir=path.resolve().parent)
-    except ScenarioError as e:
-        raise ScenarioError(e.field, f"{e.detail} (in {str(path)!r})") from None
-
-
-# ---------------------------------------------------------------- overrides
-_VECTOR_DEFAULTS = {"estimate.p_c_offset": [0.0] * 3, "estimate.x_p_offset": [0.0] * 3}
-
-
-def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
-    parts = dotted.split(".")
-    table, i = "", 0
-    node: Any = d
-    while i < len(parts) and (table + "." + parts[i]).strip(".") in _KEYS:  # walk tables
-        key = parts[i]
-        path = (table + "." + key).strip(".")
-        if i == len(parts) - 1:
-            break
-        if path in ("robot.dh", "robot.mdh") and key not in node:
-            _builtin_as_table(node, key, dotted)
-        if not isinstance(node.get(key), dict):
-            node[key] = {}
-        node, table, i = node[key], path, i + 1
-    key = parts[i]
-    if key not in _KEYS[table]:
-        raise ScenarioError(dotted, _unknown(key, table))
-    field = (table + "." + key).strip(".")
-    idx = parts[i + 1:]
-    if idx and not all(p.isdigit() for p in idx):
-        raise ScenarioError(dotted, f"'{field}' has no sub-field {'.'.join(idx)!r} "
-                                    "(only list indices such as 'start.q0.2' are allowed)")
-    if not idx:
-        if value is None:
-            node.pop(key, None)
-            return
-        for alts in _ALTERNATIVES.get(table, []):  # setting one alternative drops the others
-            for group in alts:
-                if key in group:
-                    for other in alts:  # a robot table or urdf keeps the name as its label
-                        if other is not group and not (table == "robot" and other == ("name",)):
-                            for k in other:
-                                node.pop(k, None)
-        node[key] = value
-        return
-    if key not in node and field in _VECTOR_DEFAULTS:
-        node[key] = list(_VECTOR_DEFAULTS[field])
-    if key == "offset" and key not in node and isinstance(node.get("a"), list):
-        node[key] = [0.0] * len(node["a"])   # a robot table's joint offsets default to zeros
-    target = node.get(key)
-    for n, p in enumerate(idx):
-        j = int(p)
-        if not isinstance(target, list) or j >= len(target):
-            raise ScenarioError(dotted, f"index {j} out of range for '{field}' "
-                                        f"(value {node.get(key)!r})")
-        if n == len(idx) - 1:
-            target[j] = value
-        else:
-            target = target[j]
-
-
-def _builtin_as_table(rob: dict[str, Any], key: str, dotted: str) -> None:
-    """Write a built-in arm out as its ``dh``/``mdh`` table (with its base, tool and limits),
-    so that an override can change one entry of it."""
-    arm = ARMS.get(str(rob.get("name", "puma560")).lower())
-    if arm is None or any(k in rob for k in SOURCES) or arm.modified != (key == "mdh"):
-        kind = "modified" if key == "mdh" else "standard"
-        raise ScenarioError(dotted, f"no {key} table to modify (the robot is not a built-in "
-                                    f"{kind}-DH arm)")
-    rob[key] = {k: getattr(arm, k).tolist() for k in _KEYS[f"robot.{key}"]}
-    rob.setdefault("base", arm.base.tolist())
-    rob.setdefault("tool", arm.tool.tolist())
-    if arm.qlim is not None and not any(k in rob for k in ("qlim", "q_min", "q_max")):
-        rob["qlim"] = arm.qlim.tolist()
-
-
-def with_overrides(base: Scenario | Mapping[str, Any], overrides: Mapping[str, Any],
-                   check: bool = True) -> Scenario:
-    """Apply dotted-name overrides to the INPUT form of ``base`` and re-validate everything.
-
-    ``base`` is a Scenario (its ``inputs`` are used), an input-form dict or a resolved dict.
-    """
-    if isinstance(base, Scenario):
-        d = copy.deepcopy(base.inputs)
-    else:
-        b = _plain(base)
-        d = _resolved_to_input(b) if isinstance(b, dict) and "truth" in b else copy.deepcopy(b)
-    for name, value in overrides.items():
-        if not isinstance(name, str) or not name:
-            raise ScenarioError(str(name), "override names must be dotted strings")
-        _set(d, name, copy.deepcopy(_plain(value)))
-    return from_input(d, check)
-
-
-def replace(scenario: Scenario, check: bool = True, **overrides: Any) -> Scenario:
-    """Keyword form of with_overrides: ``replace(s, controller__k=4e-4)`` ("__" means ".")."""
-    return with_overrides(scenario, {k.replace("__", "."): v for k, v in overrides.items()}, check)
