@@ -125,24 +125,17 @@ def test_builtin_printing_still_works():
     ["--robot", "ur5", "--configuration", "fixed_camera", "--q-d", UR5_Q],
 ])
 def test_closed_loop_reprojects_the_logged_q(argv, tmp_path):
-    """On the C backend the logged pixels are the true projection of the logged q (1e-9)."""
-    from vsgen.errors import BackendError
-    from vsgen.runtime.backends import load_backend
+    """On the C backend the logged pixels are the true projection of the logged q (1e-9); the
+    7-joint Panda's code is found in (or derived into) the user cache."""
     from vsgen.runtime.sim.simulation import Simulation
     s, _ = _scenario(argv, tmp_path)
     s = sc.with_overrides(s, {"integrator.T": 0.05})
-    try:
-        sim = Simulation(s, load_backend(s.configuration, "c"))
-        result = sim.run(interruptible=False)
-    except (BackendError, ValueError) as e:  # e.g. J_r of 7 columns for 6-joint code
-        pytest.skip(f"the C backend cannot yet run this arm ({s.arm.n} joints, "
-                    f"{'modified DH' if getattr(s.arm, 'modified', False) else 'chain/base/tool'}"
-                    f"): {e}")
+    result = Simulation(s, "c").run(interruptible=False)
+    assert result.backend == "c" and result.trajectory["q"].shape[1] == s.arm.n
     tr = result.trajectory
     for q, p in zip(tr["q"], tr["p"], strict=True):
         expect = project(s.configuration, s.A_bar, s.R_c, s.p_c, s.x_p, *fkine(q, s.arm))[0]
         np.testing.assert_allclose(p, expect, rtol=0, atol=1e-9)
-
 
 
 def test_toml_writer_round_trips_every_builtin():
