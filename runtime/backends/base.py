@@ -7,6 +7,7 @@ BackendError naming the function, the input and the expected shape.
 """
 from __future__ import annotations
 
+import functools
 import platform
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,13 +35,26 @@ def chain_inputs(arm: Arm, n_joints: int) -> tuple[Array, Array, Array]:
     if not isinstance(arm, (DH, Chain)):
         raise BackendError(f"the arm must be a DH table or a Chain "
                            f"(vsgen.runtime.model.kinematics), got {type(arm).__name__}")
+    pre, post, offset = _flat_chain(arm)
+    if offset.size != n_joints:
+        raise BackendError(f"the arm has {offset.size} joints, the generated code is for {n_joints} "
+                           f"(derive it with `vsgen derive --joints {offset.size}`)")
+    return pre, post, offset
+
+
+@functools.lru_cache(maxsize=64)
+def _flat_chain(arm: Arm) -> tuple[Array, Array, Array]:
+    # arms are immutable and hashable by value: the conversion (and the Chain's own checks) runs
+    # once per arm, not at every kinematics call of a Python-driven loop
     chain = chain_of(arm) if isinstance(arm, DH) else arm
-    if chain.n != n_joints:
-        raise BackendError(f"the arm has {chain.n} joints, the generated code is for {n_joints} "
-                           f"(derive it with `vsgen derive --joints {chain.n}`)")
+
     def flat(T: ArrayLike) -> Array:
-        return np.ascontiguousarray(np.transpose(np.asarray(T, float), (0, 2, 1))).reshape(-1)
-    return flat(chain.pre), flat(chain.post), np.asarray(chain.offset, float).reshape(-1)
+        out = np.ascontiguousarray(np.transpose(np.asarray(T, float), (0, 2, 1))).reshape(-1)
+        out.setflags(write=False)
+        return out
+    offset = np.array(chain.offset, float).reshape(-1)
+    offset.setflags(write=False)
+    return flat(chain.pre), flat(chain.post), offset
 
 
 @dataclass

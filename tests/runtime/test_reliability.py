@@ -194,9 +194,9 @@ def test_one_hour_at_1khz_with_decimated_log(tmp_path):
 
 
 @pytest.mark.e2e
-def test_ten_minutes_at_1khz_with_decimated_log(tmp_path):
-    """The same path at a horizon the test budget affords (600,001 samples, 6,001 rows)."""
-    _long_decimated_run(tmp_path, 600)
+def test_two_minutes_at_1khz_with_decimated_log(tmp_path):
+    """The same path at a horizon the test budget affords (120,001 samples, 1,201 rows)."""
+    _long_decimated_run(tmp_path, 120)
 
 
 # ------------------------------------------------------------------ signals

@@ -34,7 +34,8 @@ def check_faulty_campaign(out: Path, faults: Path, reason: str) -> None:
     poison, once = by[faulty_tasks.POISON], by[faulty_tasks.ONCE]
     assert poison["status"] == "error" and reason in poison["error"], poison
     assert once["status"] != "error", once                          # retried, then finished
-    assert faulty_tasks.attempts(faults, faulty_tasks.ONCE) == 2
+    # retried at least once: a retry can land on a worker that another task then kills
+    assert faulty_tasks.attempts(faults, faulty_tasks.ONCE) >= 2
     clean = run_one(build_campaign("S1", RUNS, 1, T=0.3).task(faulty_tasks.ONCE))
     assert once["rms_final"] == pytest.approx(clean["rms_final"], rel=1e-12)
     assert all(r["status"] != "error" for i, r in by.items() if i != faulty_tasks.POISON)
