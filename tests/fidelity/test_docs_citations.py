@@ -1,5 +1,6 @@
 """Every ``docs/<file>.md#anchor`` cited in the repository names a file and a heading that exist."""
 import re
+import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -17,9 +18,23 @@ def _anchors(path: Path) -> set[str]:
     return {_anchor(m.group(1)) for m in re.finditer(r"^#+\s+(.+)$", path.read_text("utf-8"), re.M)}
 
 
+def _project_files():
+    """The files git tracks (a virtual environment inside the checkout is not ours), or every
+    file outside hidden and build folders where git is not available."""
+    try:
+        out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                             check=True, timeout=60).stdout.split()
+        return [ROOT / f for f in out]
+    except (OSError, subprocess.SubprocessError):
+        return [p for p in ROOT.rglob("*")
+                if not any(part.startswith(".") or part in SKIP
+                           for part in p.relative_to(ROOT).parts)]
+
+
 def _sources():
-    for p in ROOT.rglob("*"):
-        if p.suffix in {".py", ".md", ".toml", ".in"} and not SKIP & set(p.relative_to(ROOT).parts):
+    for p in _project_files():
+        if p.suffix in {".py", ".md", ".toml", ".in"} and p.is_file() \
+                and not SKIP & set(p.relative_to(ROOT).parts):
             yield p
 
 
