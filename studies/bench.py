@@ -171,7 +171,7 @@ class Bench:
             rule = f"Γ(0) by the scenario's rule ({ctl.gamma0}), α = {alpha:g} (Simulation)"
         except ImportError as exc:
             th0 = be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat)
-            G0 = 1e-6 * np.eye(be.p)
+            G0 = 1e-6 * np.eye(be.n_params)
             alpha = float(ctl.alpha) if ctl.alpha != "auto" else 11.0
             rule = f"Γ(0) = 1e-6·I (vsgen.runtime.sim.simulation not importable: {exc})"
         loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, ctl.k, alpha,
@@ -200,7 +200,7 @@ class Bench:
         self.extra["c_library"] = str(be.library_path)
         st = self._s1_state(be)
         self.extra["step_state"] = f"S1 after 200 RK4 steps (t = 0.2 s); {st['rule']}"
-        P, prefix = be.p, be.prefix
+        P, prefix = be.n_params, be.prefix
         F = lambda a: np.ascontiguousarray(np.asarray(a, float).ravel(order="F"))  # noqa: E731
         R, x, J, p, pd, th, G = (F(st[n]) for n in ("R", "x", "J", "p", "p_d", "th", "G"))
         k, alpha, umax = st["k"], st["alpha"], st["u_max"]

@@ -60,15 +60,15 @@ def _flat_chain(arm: Arm) -> tuple[Array, Array, Array]:
 @dataclass
 class ClosedLoopState:
     """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ (column-major), s], with
-    s = Θ̃ᵀΓ⁻¹Θ̃ the parameter part of the Lyapunov function (NaN when the true Θ is unknown).
+    v_theta = Θ̃ᵀΓ⁻¹Θ̃ (s in the kernel) the parameter part of the Lyapunov function (NaN when the true Θ is unknown).
     The number of joints follows from the sizes: len(x) = n + p + p² + 1."""
 
     x: Array
-    p: int
+    n_params: int
 
     @property
     def n_joints(self) -> int:
-        return int(self.x.size) - self.p - self.p * self.p - 1
+        return int(self.x.size) - self.n_params - self.n_params * self.n_params - 1
 
     @property
     def q(self) -> Array:
@@ -77,19 +77,19 @@ class ClosedLoopState:
     @property
     def theta_hat(self) -> Array:
         n = self.n_joints
-        return self.x[n:n + self.p]
+        return self.x[n:n + self.n_params]
 
     @property
     def Gamma(self) -> Array:
-        p, n = self.p, self.n_joints
+        p, n = self.n_params, self.n_joints
         return self.x[n + p:n + p + p * p].reshape(p, p, order="F")
 
     @property
-    def s(self) -> float:
+    def v_theta(self) -> float:
         return float(self.x[-1])
 
     def copy(self) -> ClosedLoopState:
-        return ClosedLoopState(self.x.copy(), self.p)
+        return ClosedLoopState(self.x.copy(), self.n_params)
 
     @classmethod
     def initial(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
@@ -127,11 +127,11 @@ def run_by_steps(loop: _Stepper, state: ClosedLoopState, dt: float, n_steps: int
                  method: str) -> tuple[ClosedLoopState, dict[str, NDArray[Any]]]:
     """``loop.run`` from ``loop.step``: the final state and, per step, the state at its start
     (q, theta_hat, s) and its info, as arrays with one row a step."""
-    rows: dict[str, list[Any]] = {k: [] for k in ("q", "theta_hat", "s", *INFO_KEYS, "scale", "proj_active")}
+    rows: dict[str, list[Any]] = {k: [] for k in ("q", "theta_hat", "v_theta", *INFO_KEYS, "scale", "proj_active")}
     for _ in range(n_steps):
         rows["q"].append(state.q.copy())
         rows["theta_hat"].append(state.theta_hat.copy())
-        rows["s"].append(state.s)
+        rows["v_theta"].append(state.v_theta)
         state, info = loop.step(state, dt, method=method)
         for k in INFO_KEYS:
             rows[k].append(np.asarray(info[k]))
@@ -168,7 +168,7 @@ class Backend:
         self.configuration = configuration
         self.spec = manifest.config(configuration)
         self.layout = manifest.layout(configuration)
-        self.p = self.spec["sizes"]["p"]
+        self.n_params = self.spec["sizes"]["p"]
         self.n_points = self.spec["sizes"]["N"]
         self.n_joints = manifest.n_joints
         self.modified_files: list[str] = []     # set by load_backend(..., allow_modified=True)

@@ -182,7 +182,7 @@ class CClosedLoop:
                  epsilon: float, u_max: float, adapt: bool,
                  theta: ArrayLike | None = None) -> None:
         kern = be.spec["kernel"]
-        self.p, self.n = be.p, be.n_points
+        self.n_params, self.n = be.n_params, be.n_points
         self.errors = kern["errors"]
         self.methods = kern["methods"]
         lib, pre = be.lib, be.prefix
@@ -201,7 +201,7 @@ class CClosedLoop:
         self.params = lay.pack("params", {
             "A_bar": A_bar, "R_c": R_c, "p_c": p_c, "x_p": x_p, **chain, "p_d": p_d, "k": k, "alpha": alpha,
             "epsilon": epsilon, "u_max": u_max, "adapt": 1.0 if adapt else 0.0,
-            "Theta": np.zeros(be.p) if theta is None else theta})
+            "Theta": np.zeros(be.n_params) if theta is None else theta})
         self.theta = None if theta is None else np.asarray(theta, float)
         self.n_state, self.n_info = kern["n_state"], kern["n_info"]
         self._to_state = lay.order("state", STATE_ORDER)       # kernel -> ClosedLoopState
@@ -244,7 +244,7 @@ class CClosedLoop:
         return x if self._from_state is None else x[self._from_state]
 
     def _state(self, x: np.ndarray) -> ClosedLoopState:
-        return ClosedLoopState(x if self._to_state is None else x[self._to_state], self.p)
+        return ClosedLoopState(x if self._to_state is None else x[self._to_state], self.n_params)
 
     def _info(self, info: Array) -> dict[str, Any]:
         """Views into this step's own info array (no copies), by the layout's names."""
@@ -287,7 +287,7 @@ class CClosedLoop:
                                          x_final.ctypes.data, small.ctypes.data, info.ctypes.data,
                                          self._x_buf.ctypes.data, self._pw, self._piw))
         logs = {name: lay.view("small", small, name) for name in ("q", "theta_hat")}
-        logs["s"] = lay.view("small", small, "s")[:, 0]
+        logs["v_theta"] = lay.view("small", small, "s")[:, 0]
         for name in ("u", "p", "z", "p_hat", "z_hat"):
             logs[name] = lay.view("info", info, name)
         logs["scale"] = lay.view("info", info, "scale")[:, 0]

@@ -28,7 +28,7 @@ class CSampledLoop:
         s = scenario
         self.kernel = CClosedLoop(be, s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, k, alpha,
                                   epsilon, u_max, adapt, theta)
-        self.plan, self.p, self.n, self.theta = plan, be.p, s.n_points, self.kernel.theta
+        self.plan, self.n_params, self.n, self.theta = plan, be.n_params, s.n_points, self.kernel.theta
         lib, pre = be.lib, be.prefix
         self._run = getattr(lib, f"{pre}_sensing_run")
         VP = ct.c_void_p
@@ -50,7 +50,7 @@ class CSampledLoop:
 
     def initial_state(self, q0: Any, theta_hat0: Any, Gamma0: Any) -> SampledState:
         base = ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
-        return SampledState(base.x, base.p, initial_aux(self.plan, self.n))
+        return SampledState(base.x, base.n_params, initial_aux(self.plan, self.n))
 
     def _ptr(self, a: NDArray[Any] | None) -> int | None:
         return None if a is None else a.ctypes.data
@@ -76,7 +76,7 @@ class CSampledLoop:
                                "matrix that is not positive definite")
         kern._check("sensing_run", status)
         logs = {name: lay.view("small", small, name) for name in ("q", "theta_hat")}
-        logs["s"] = lay.view("small", small, "s")[:, 0]
+        logs["v_theta"] = lay.view("small", small, "s")[:, 0]
         for name in ("u", "p", "z", "p_hat", "z_hat"):
             logs[name] = lay.view("info", info, name)
         logs["scale"] = lay.view("info", info, "scale")[:, 0]
@@ -85,7 +85,7 @@ class CSampledLoop:
         logs["n_visible"] = meas[:, NR].astype(np.int64)
         logs["limit_hits"] = meas[:, NR + 1].astype(np.int64)
         end = kern._state(x)
-        return SampledState(end.x, end.p, aux), logs
+        return SampledState(end.x, end.n_params, aux), logs
 
     def step(self, state: SampledState, dt: float, method: str = "rk4"
              ) -> tuple[SampledState, dict[str, Any]]:

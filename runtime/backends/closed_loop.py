@@ -68,7 +68,7 @@ class PythonClosedLoop:
         self._fkine, self._jacob0 = be._robot("fkine"), be._robot("jacob0")
         self.k, self.alpha, self.eps, self.u_max = float(k), float(alpha), float(epsilon), float(u_max)
         self.adapt = bool(adapt)
-        self.p = be.p
+        self.n_params = be.n_params
         self.theta = None if theta is None else np.asarray(theta, float)
 
     def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike,
@@ -76,7 +76,7 @@ class PythonClosedLoop:
         return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
     def _rhs(self, x: Array) -> tuple[Array, dict[str, Any]]:
-        be, p = self.be, self.p
+        be, p = self.be, self.n_params
         st = ClosedLoopState(x, p)
         q = np.array(st.q)
         R, xr = self._fkine(q, *self._chain)
@@ -119,11 +119,11 @@ class PythonClosedLoop:
         x = state.x
         k1, info = self._rhs(x)
         if method == "euler":
-            return ClosedLoopState(x + dt * k1, self.p), info
+            return ClosedLoopState(x + dt * k1, self.n_params), info
         k2, _ = self._rhs(x + 0.5 * dt * k1)
         k3, _ = self._rhs(x + 0.5 * dt * k2)
         k4, _ = self._rhs(x + dt * k3)
-        return ClosedLoopState(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), self.p), info
+        return ClosedLoopState(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), self.n_params), info
 
     def run(self, state: ClosedLoopState, dt: float, n_steps: int,
             method: str = "rk4") -> tuple[ClosedLoopState, dict[str, Any]]:

@@ -41,7 +41,7 @@ from .sampling import (
 __all__ = ["SAMPLED_ROW_KEYS", "PythonSampledLoop", "SampledState", "exact_gamma_update"]
 
 COMMANDS = ("transpose", "pseudo_inverse")
-SAMPLED_ROW_KEYS = ("q", "theta_hat", "s", "u", "p", "z", "p_hat", "z_hat", "scale",
+SAMPLED_ROW_KEYS = ("q", "theta_hat", "v_theta", "u", "p", "z", "p_hat", "z_hat", "scale",
                     "proj_active", "p_meas", "n_visible", "limit_hits")
 
 
@@ -49,12 +49,12 @@ class SampledState(ClosedLoopState):
     """The kernel's state x = [q, Θ̂, Γ, s] plus the loop's extra state ``aux``
     (:data:`~vsgen.runtime.backends.sampling.AUX`)."""
 
-    def __init__(self, x: NDArray[np.float64], p: int, aux: NDArray[np.float64]) -> None:
-        super().__init__(x, p)
+    def __init__(self, x: NDArray[np.float64], n_params: int, aux: NDArray[np.float64]) -> None:
+        super().__init__(x, n_params)
         self.aux = aux
 
     def copy(self) -> SampledState:
-        return SampledState(self.x.copy(), self.p, self.aux.copy())
+        return SampledState(self.x.copy(), self.n_params, self.aux.copy())
 
 
 def exact_gamma_update(Gamma: NDArray[np.float64], Wbar: NDArray[np.float64], h: float
@@ -89,20 +89,20 @@ class PythonSampledLoop:
         self.truth = (s.A_bar, s.R_c, s.p_c, s.x_p)
         self.dh, self.p_d, self.n = s.dh, np.asarray(s.p_d, float), s.n_points
         self.k, self.alpha, self.eps, self.u_max = float(k), float(alpha), float(epsilon), float(u_max)
-        self.adapt, self.p = bool(adapt), be.p
+        self.adapt, self.n_params = bool(adapt), be.n_params
         self.theta = None if theta is None else np.asarray(theta, float)
         self.theta_used = theta_used
         self.off = aux_offsets(self.n)
 
     def initial_state(self, q0: Any, theta_hat0: Any, Gamma0: Any) -> SampledState:
         base = ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
-        return SampledState(base.x, base.p, initial_aux(self.plan, self.n))
+        return SampledState(base.x, base.n_params, initial_aux(self.plan, self.n))
 
     # ------------------------------------------------------------ one frame
     def _frame(self, x: NDArray[np.float64], aux: NDArray[np.float64], q: NDArray[np.float64],
                frame: int) -> None:
         """Process frame ``frame``: measure, control, update the estimate (in place)."""
-        be, plan, o, p = self.be, self.plan, self.off, self.p
+        be, plan, o, p = self.be, self.plan, self.off, self.n_params
         k, L, NR = int(aux[AUX["k"]]), plan.latency_steps, 2 * self.n
         src = max(k - L, 0) % (L + 1)
         pm = measure(aux[o["hist"] + src * NR:o["hist"] + (src + 1) * NR], plan, frame)
@@ -147,7 +147,7 @@ class PythonSampledLoop:
     def _estimate(self, x: NDArray[np.float64], R: Any, xr: Any, J: Any, u: Any, p_use: Any,
                   pm: Any, rows: NDArray[np.bool_], p_hat: Any, z_hat: Any, h: float) -> int:
         """Θ̂, Γ and s over one frame (module docstring); returns the projections that acted."""
-        be, p = self.be, self.p
+        be, p = self.be, self.n_params
         W3, Wb = (np.asarray(a, float) for a in be.regressors(R, xr, J, u, p_use, self.p_d, p_hat))
         W3, Wb = W3 * rows[:, None], Wb * rows[:, None]
         e = p_use - self.p_d
@@ -186,7 +186,7 @@ class PythonSampledLoop:
         qn, hits = advance_joints(q, u, dt, plan, at)
         aux[AUX["hits"]] += hits
         aux[AUX["k"]] = k + 1
-        info = {"q": q, "theta_hat": state.x[6:6 + self.p].copy(), "s": float(state.x[-1]),
+        info = {"q": q, "theta_hat": state.x[6:6 + self.n_params].copy(), "v_theta": float(state.x[-1]),
                 "u": u, "p": np.asarray(pix, float), "z": np.asarray(z, float),
                 "p_hat": aux[o["p_hat"]:o["p_hat"] + NR].copy(),
                 "z_hat": aux[o["z_hat"]:o["z_hat"] + self.n].copy(),
@@ -195,7 +195,7 @@ class PythonSampledLoop:
                 "n_visible": int(aux[AUX["n_visible"]]), "limit_hits": hits}
         info["e"] = info["p"] - self.p_d
         x[:N_JOINTS] = qn
-        return SampledState(x, self.p, aux), info
+        return SampledState(x, self.n_params, aux), info
 
     def step(self, state: SampledState, dt: float, method: str = "rk4"
              ) -> tuple[SampledState, dict[str, Any]]:

@@ -76,7 +76,7 @@ def start_constants(configuration: str, generated: Path | None) -> dict[str, str
         "THETA_HAT0": _c_list(sim.theta_hat0), "GAMMA0_DIAG": _c_list(sim.gamma0_diag),
         "K": repr(float(ctl.k)), "ALPHA": repr(float(sim.alpha)),
         "EPSILON": repr(float(ctl.epsilon)), "U_MAX": repr(_u_max(ctl.u_max)),
-        "DT": repr(float(sim.dt)), "N": str(be.n_points), "P": str(be.p),
+        "DT": repr(float(sim.dt)), "N": str(be.n_points), "P": str(be.n_params),
     }
 
 

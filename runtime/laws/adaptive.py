@@ -25,7 +25,7 @@ def with_theta(state: Any, theta_hat: NDArray[np.float64],
     """A copy of ``state`` with Θ̂ replaced; s = Θ̃ᵀΓ⁻¹Θ̃ recomputed for the new Θ̂ (the only
     place outside the integrator that needs a solve with Γ)."""
     new = state.copy()
-    new.x[new.n_joints:new.n_joints + new.p] = theta_hat
+    new.x[new.n_joints:new.n_joints + new.n_params] = theta_hat
     if theta is not None:
         tt = np.asarray(theta, float) - new.theta_hat
         new.x[-1] = float(tt @ np.linalg.solve(new.Gamma, tt))

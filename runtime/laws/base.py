@@ -29,7 +29,7 @@ from vsgen.runtime.scenario import Scenario
 __all__ = ["Controller", "Start", "LoopFailure", "ROW_KEYS", "INFO_KEYS", "kernel_u_max"]
 
 INFO_KEYS = ("u", "p", "z", "p_hat", "z_hat")
-ROW_KEYS = ("q", "theta_hat", "s", *INFO_KEYS, "scale", "proj_active")
+ROW_KEYS = ("q", "theta_hat", "v_theta", *INFO_KEYS, "scale", "proj_active")
 
 
 def kernel_u_max(u_max: float | None) -> float:

@@ -22,10 +22,10 @@ _LSQ_FAILED = "image Jacobian not finite (least squares failed)"
 
 @dataclass
 class IbvsState:
-    """The IBVS loop's state: the joints; Θ is fixed, s (of V) undefined."""
+    """The IBVS loop's state: the joints; Θ is fixed, v_theta (of V) undefined."""
     q: NDArray[np.float64]
     theta_hat: NDArray[np.float64]
-    s: float = math.nan
+    v_theta: float = math.nan
 
 
 class IbvsLoop:
@@ -91,7 +91,7 @@ class IbvsLoop:
                     assert info is not None
                     rows["q"].append(q)
                     rows["theta_hat"].append(th)
-                    rows["s"].append(math.nan)
+                    rows["v_theta"].append(math.nan)
                     for k in (*INFO_KEYS, "scale", "proj_active"):
                         rows[k].append(info[k])
                     q = self._advance(q, k1, dt, method)
@@ -116,7 +116,7 @@ class _Ibvs(Controller):
     def initial_state(self, loop: Any) -> Any:
         if self.scenario.sensing.active:
             return loop.initial_state(np.array(self.scenario.q0, dtype=float),
-                                      self._theta_used().copy(), np.eye(self.be.p))
+                                      self._theta_used().copy(), np.eye(self.be.n_params))
         return IbvsState(np.array(self.scenario.q0, dtype=float), self._theta_used())
 
     def stability(self) -> tuple[float, str]:

@@ -221,7 +221,7 @@ class Simulation:
         except LoopFailure as f:
             return None, f.logs, f
         logs = {"q": state.q[None], "theta_hat": state.theta_hat[None],
-                "s": np.array([state.s]), "scale": np.array([info["scale"]]),
+                "v_theta": np.array([state.v_theta]), "scale": np.array([info["scale"]]),
                 "proj_active": np.array([info["proj_active"]]),
                 **{key: np.asarray(info[key])[None] for key in ("u", "p", "z", "p_hat", "z_hat")}}
         for key in SENSING_ROW_KEYS:
@@ -231,11 +231,11 @@ class Simulation:
 
     def _rows(self, i: int, logs: dict[str, NDArray[Any]] | None) -> dict[str, NDArray[Any]]:
         """The logged columns of a chunk's rows (samples i, i+1, ...)."""
-        if logs is None or len(logs["s"]) == 0:
+        if logs is None or len(logs["v_theta"]) == 0:
             return {"t": np.zeros(0)}
         E = logs["p"] - self.scenario.p_d
         E2 = E * E
-        n = len(logs["s"])
+        n = len(logs["v_theta"])
         rows = {k: logs[k] for k in ("q", "u", "p", "p_hat", "z", "z_hat", "theta_hat", "scale",
                                      "proj_active")}
         for key in SENSING_ROW_KEYS:
@@ -244,7 +244,7 @@ class Simulation:
         rows["p_meas"] = logs.get("p_meas", logs["p"])   # the ideal loop sees the true pixels
         rows.update(
             t=(i + np.arange(n)) * self.dt, e=E,
-            V=0.5 * np.sum(logs["z"] * (E2[:, 0::2] + E2[:, 1::2]), axis=1) + 0.5 * logs["s"],
+            V=0.5 * np.sum(logs["z"] * (E2[:, 0::2] + E2[:, 1::2]), axis=1) + 0.5 * logs["v_theta"],
             rms=rms_per_point(E), pred_rms=rms_per_point(logs["p"] - logs["p_hat"]),
             uinf=np.max(np.abs(logs["u"]), axis=1))
         return rows

@@ -252,7 +252,7 @@ def test_derivation_identities_at_the_true_theta(backends, refs, samples, cfg):
         assert rel_err(W3 @ th, Pi @ d["u"]) < 1e-10
         zz = np.repeat(d["z"], 2)
         assert rel_err(Wbar @ th, zz * (d["p"] - d["p_hat"])) < 1e-9
-        assert np.max(np.abs(Wbar @ d["Theta"])) <= 1e-9 * np.max(np.abs(Wbar)) * np.max(np.abs(d["Theta"])) * be.p
+        assert np.max(np.abs(Wbar @ d["Theta"])) <= 1e-9 * np.max(np.abs(Wbar)) * np.max(np.abs(d["Theta"])) * be.n_params
         L = be.interaction(R_r, x_r, J_r, d["p"], th)
         nu = J_r @ d["u"]
         h = 1e-6
@@ -278,7 +278,7 @@ def controller_step_c(be, d, Gamma, alpha, u_max):
         getattr(lib, f"{pre}_{name}").restype = ct.c_int
     work = np.full(getattr(lib, f"{pre}_work_size")(), np.nan)
     iwork = np.zeros(getattr(lib, f"{pre}_iwork_size")(), dtype=np.int64)
-    n, p = be.n_points, be.p
+    n, p = be.n_points, be.n_params
     out = {"u": np.full(6, np.nan), "p_hat": np.full(2 * n, np.nan), "z_hat": np.full(n, np.nan),
            "theta_dot": np.full(p, np.nan), "Gamma_dot": np.full(p * p, np.nan)}
     ins = [np.asarray(a, dtype=float).ravel(order="F").copy()          # column-major, contiguous
@@ -305,7 +305,7 @@ def test_kernel_controller_step_matches_numpy_update_terms(backends, samples, cf
     rng = np.random.default_rng(7 + saturate)
     n_scaled = 0
     for d in samples[cfg][:20]:
-        Gamma = random_spd(rng, c.p)
+        Gamma = random_spd(rng, c.n_params)
         assert np.min(np.linalg.eigvalsh(Gamma)) > 0
         alpha = float(rng.uniform(0.5, 20))
         u = cas.control(d["R_r"], d["x_r"], d["J_r"], d["p"], d["p_d"], d["Theta"], d["k"])
@@ -334,7 +334,7 @@ def _loops(backends, name: str, cfg: str):
     loops = {b.name: b.closed_loop(*args, adapt=True, theta=sim.theta) for b in (c, cas)}
     G0 = np.diag(sim.gamma0_diag)
     states = {k: lp.initial_state(np.asarray(s.q0, float), sim.theta_hat0.copy(), G0) for k, lp in loops.items()}
-    return loops, states, float(s.integrator.dt), c.p
+    return loops, states, float(s.integrator.dt), c.n_params
 
 
 @pytest.mark.parametrize("name, cfg", [("S1", "camera_in_hand"), ("S2", "fixed_camera")])
@@ -343,7 +343,7 @@ def test_c_closed_loop_matches_casadi_over_20_rk4_steps(backends, name, cfg):
     assert type(loops["c"]).__name__ == "CClosedLoop" and type(loops["casadi"]).__name__ == "PythonClosedLoop"
     assert np.array_equal(states["c"].x, states["casadi"].x)
     blocks = {"q": slice(0, 6), "theta_hat": slice(6, 6 + p), "Gamma": slice(6 + p, 6 + p + p * p),
-              "s": slice(6 + p + p * p, None)}
+              "v_theta": slice(6 + p + p * p, None)}
     x0 = states["c"].x.copy()
     for step in range(20):
         infos = {}
@@ -536,7 +536,7 @@ def test_integrated_s_equals_theta_tilde_gamma_inverse_theta_tilde(backends, bac
         projected += info["proj_active"]
     tt = sim.theta - state.theta_hat
     direct = float(tt @ np.linalg.solve(state.Gamma, tt))
-    assert state.s == pytest.approx(direct, rel=1e-7)
+    assert state.v_theta == pytest.approx(direct, rel=1e-7)
     assert (projected > 0) == (eps_shift is not None)
 
 

@@ -144,7 +144,7 @@ def cases(c_backends, tmp_path_factory):
         J_r = be.jacob0(q0, s.dh)
         p, _ = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)
         th = np.asarray(sim.theta_hat0, float)
-        P = be.p
+        P = be.n_params
         d = np.sqrt(np.asarray(sim.gamma0_diag, float))
         B = rng.normal(size=(P, P))
         Gamma = d[:, None] * (np.eye(P) + 0.5 * B @ B.T / P) * d[None, :]
@@ -210,7 +210,7 @@ def compare_with_ctypes(got: dict, case: dict, tol: float = 1e-12) -> None:
     for key in ("u", "p_hat", "z_hat", "theta_dot", "Gamma_dot"):
         assert_close(f"controller_step {key}", got[key], want[key], tol)
     blocks = {"q": slice(0, 6), "theta_hat": slice(6, 6 + P), "Gamma": slice(6 + P, 6 + P + P * P),
-              "s": slice(6 + P + P * P, None)}
+              "v_theta": slice(6 + P + P * P, None)}
     info = {"u": slice(0, 6), "p": slice(6, 6 + 2 * n), "z": slice(6 + 2 * n, 6 + 3 * n),
             "p_hat": slice(6 + 3 * n, 6 + 5 * n), "z_hat": slice(6 + 5 * n, 6 + 6 * n),
             "scale": slice(6 + 6 * n, 7 + 6 * n), "projections": slice(7 + 6 * n, 8 + 6 * n)}

@@ -116,7 +116,7 @@ from vsgen.runtime.backends import load_backend
 be = load_backend("fixed_camera", "c")
 s = sc.load("S2")
 loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, 1e-4, 11.0, 0.05, 1.0)
-st = loop.initial_state(s.q0, be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), 1e-6 * np.eye(be.p))
+st = loop.initial_state(s.q0, be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), 1e-6 * np.eye(be.n_params))
 loop.step(st, 1e-3)
 print(be.library_path)
 """

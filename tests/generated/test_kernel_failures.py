@@ -36,7 +36,7 @@ def _loop(be):
     s = sc.load("S1")
     th = be.theta(s.A_bar, s.R_c, s.p_c, s.x_p)
     loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, 1e-4, 11.0, 0.05, 1.0, theta=th)
-    return loop, loop.initial_state(s.q0, th, 1e-6 * np.eye(be.p))
+    return loop, loop.initial_state(s.q0, th, 1e-6 * np.eye(be.n_params))
 
 
 @pytest.mark.integration
@@ -55,7 +55,7 @@ def test_failing_casadi_function_is_reported_by_every_entry_point(tmp_path, monk
     if function == "core":                       # controller_step calls only core
         fn = getattr(be.lib, f"vsgen_{CFG}_controller_step")
         fn.restype = ct.c_int
-        p, nr = be.p, 2 * be.n_points
+        p, nr = be.n_params, 2 * be.n_points
         bufs = [np.zeros(n) for n in (9, 3, 36, nr, nr, p, p * p, 6, nr, be.n_points, p, p * p)]
         work, iwork = np.zeros(loop.work.size), np.zeros(loop.iwork.size, dtype=np.int64)
         ptr = [b.ctypes.data_as(ct.POINTER(ct.c_double)) for b in bufs]

@@ -96,7 +96,7 @@ def _three_steps(be, s):
     loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, s.controller.k, 11.0,
                           s.controller.epsilon, 1.0, theta=th)
     st = loop.initial_state(s.q0, be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat),
-                            1e-6 * np.eye(be.p))
+                            1e-6 * np.eye(be.n_params))
     infos = []
     for _ in range(3):
         st, info = loop.step(st, 1e-3)
@@ -119,12 +119,12 @@ def test_permuted_layout_c_agrees_with_python(permuted_tree, tmp_path, monkeypat
     for got, want in ((c_state.q, py_state.q), (c_state.theta_hat, py_state.theta_hat),
                       (c_state.Gamma, py_state.Gamma), (c_run.x, py_run.x)):
         assert np.max(np.abs(got - want)) <= 1e-9 * np.max(np.abs(want))
-    assert c_state.s == pytest.approx(py_state.s, rel=1e-9)
+    assert c_state.v_theta == pytest.approx(py_state.v_theta, rel=1e-9)
     for a, b in zip(c_info, py_info, strict=False):
         for key in ("u", "p", "z", "p_hat", "z_hat"):
             assert np.allclose(a[key], b[key], rtol=1e-9, atol=1e-12), key
         assert a["scale"] == pytest.approx(b["scale"], rel=1e-12)
-    for key in ("q", "theta_hat", "s", "u", "p_hat", "z_hat", "scale"):
+    for key in ("q", "theta_hat", "v_theta", "u", "p_hat", "z_hat", "scale"):
         assert np.allclose(c_logs[key], py_logs[key], rtol=1e-9, atol=1e-12), key
 
 

@@ -49,11 +49,11 @@ def test_five_point_closed_loop_c_matches_casadi(tree, tmp_path, monkeypatch):
         p_d, _ = be.pixels(s.A_bar, s.R_c, s.p_c, x_p, R, x)
         loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, x_p, s.dh, p_d, 1e-4, 11.0, 0.05, 1.0, theta=th)
         st = loop.initial_state(s.q0, be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, x_p_hat),
-                                1e-6 * np.eye(be.p))
+                                1e-6 * np.eye(be.n_params))
         for _ in range(20):
             st, _info = loop.step(st, 1e-3)
         tt = th - st.theta_hat
-        assert st.s == pytest.approx(float(tt @ np.linalg.solve(st.Gamma, tt)), rel=1e-9)
+        assert st.v_theta == pytest.approx(float(tt @ np.linalg.solve(st.Gamma, tt)), rel=1e-9)
         assert np.array_equal(st.Gamma, st.Gamma.T)
         states[B.__name__] = st.x
     c, ref = states["CBackend"], states["CasadiBackend"]

@@ -83,7 +83,7 @@ def test_panda_closed_loop_c_matches_casadi(tree, tmp_path, monkeypatch):
         if B is NumpyBackend:
             continue
         loop = be.closed_loop(*truth, PANDA, p_d, 1e-4, 2.0, 0.05, 1.0, theta=th)
-        st = loop.initial_state(q0, be.theta(*hats), 1e-6 * np.eye(be.p))
+        st = loop.initial_state(q0, be.theta(*hats), 1e-6 * np.eye(be.n_params))
         for _ in range(20):
             st, info = loop.step(st, 1e-3)
         assert info["u"].shape == (7,) and st.q.shape == (7,)
@@ -93,4 +93,4 @@ def test_panda_closed_loop_c_matches_casadi(tree, tmp_path, monkeypatch):
     for part in ("q", "theta_hat", "Gamma"):
         a, b = getattr(c, part), getattr(ref, part)
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b)), part
-    assert c.s == pytest.approx(ref.s, rel=1e-9)
+    assert c.v_theta == pytest.approx(ref.v_theta, rel=1e-9)

@@ -59,8 +59,8 @@ def _case(config: str, be, rng) -> dict:
         if np.min(z_hat) > 0.2:
             break
     p, _ = be.pixels(A_bar, R_c, p_c, x_p, R_r, x_r)
-    A = rng.normal(size=(be.p, be.p))
-    Gamma = 1e-4 * (A @ A.T / be.p + 0.1 * np.eye(be.p))
+    A = rng.normal(size=(be.n_params, be.n_params))
+    Gamma = 1e-4 * (A @ A.T / be.n_params + 0.1 * np.eye(be.n_params))
     return {"q": q, "R_r": R_r, "x_r": x_r, "truth": (A_bar, R_c, p_c, x_p),
             "p": p, "p_d": p + rng.normal(0, 20, 2 * n), "theta_hat": theta_hat, "Gamma": Gamma,
             "k": 1e-4, "alpha": float(rng.uniform(5, 20))}
@@ -68,7 +68,7 @@ def _case(config: str, be, rng) -> dict:
 
 def reference(config: str, be, case: dict, rng) -> dict:
     maps, resid = fit_pose_maps(config, be.theta, _random_phys(be.n_points), case["R_r"],
-                                case["x_r"], rng, n_samples=2 * be.p)
+                                case["x_r"], rng, n_samples=2 * be.n_params)
     assert resid < 1e-9, f"the numerators and depths are not linear in Θ: residual {resid:.2e}"
     return paper_step(maps, dh_jacob0(case["q"], DH), case["p"], case["p_d"], case["theta_hat"],
                       case["Gamma"], case["k"], case["alpha"])
@@ -88,11 +88,11 @@ def implemented_step(be, case: dict) -> dict:
         dx, info = np.empty(loop.n_state), np.empty(loop.n_info)
         x = np.ascontiguousarray(x)
         loop._rhs(x.ctypes.data, loop._pp, dx.ctypes.data, info.ctypes.data, loop._pw, loop._piw)
-        out = _split(dx, be.p)
+        out = _split(dx, be.n_params)
         out["proj_active"] = int(info[7 + 6 * be.n_points])
     else:
         dx, info = loop._rhs(x)
-        out = _split(dx, be.p)
+        out = _split(dx, be.n_params)
         out["proj_active"] = info["proj_active"]
     return out
 

@@ -91,7 +91,7 @@ def test_trajectory_keys_shapes_and_consistency(backends):
     T = r.trajectory
     n = T["t"].size
     assert set(TRAJECTORY_KEYS) <= set(T) and NPZ_KEYS <= set(T)
-    N, p = s.n_points, backends(s.configuration).p
+    N, p = s.n_points, backends(s.configuration).n_params
     shapes = {"t": (n,), "q": (n, 6), "u": (n, 6), "p": (n, 2 * N), "e": (n, 2 * N),
               "p_hat": (n, 2 * N), "z": (n, N), "z_hat": (n, N), "theta_hat": (n, p),
               "V": (n,), "scale": (n,), "proj_active": (n,), "rms": (n,), "pred_rms": (n,)}
