@@ -32,6 +32,7 @@ from vsgen.runtime.model.camera import CONFIGURATIONS, rotx, roty, rotz
 from vsgen.runtime.model.kinematics import fkine
 from vsgen.runtime.scenario.arm import read_arm
 from vsgen.runtime.scenario.fields import _ALTERNATIVES, _KEYS, ScenarioError, _unknown
+from vsgen.runtime.scenario.tables import read_camera
 
 __all__ = ["REFERENCE", "DEFAULTS", "target_layout", "new_input"]
 
@@ -118,7 +119,7 @@ def _place(conf: str, cam: dict[str, Any], arm: Any, q_d: NDArray, layout: NDArr
     turn = rotx(math.radians(tilt)) @ rotz(math.radians(spin))
     plane = np.vstack([layout, np.zeros(layout.shape[1])])
     if conf == "camera_in_hand":
-        _, R_c, p_c, _, _ = sc._camera({"camera": cam})
+        _, R_c, p_c, _, _ = read_camera({"camera": cam})
         m = np.array([0.0, 0.0, distance])[:, None] + turn @ plane
         return (R_r @ R_c.T @ m + (x_r - R_r @ p_c)[:, None]).T
     R_cb = R_r @ roty(math.pi) @ turn

@@ -1,4 +1,9 @@
-"""Scenario files: loading, validation, resolved form and dotted-name overrides (numpy only).
+"""Scenario files: the schema, the resolved :class:`Scenario` and its validation (numpy only).
+
+The geometric tables are read by :mod:`vsgen.runtime.scenario.tables`, the robot by
+:mod:`vsgen.runtime.scenario.arm`, the sensing tables by :mod:`vsgen.runtime.scenario.sensing`;
+the ``[controller]`` and ``[integrator]`` tables here (:func:`read_controller`,
+:func:`read_integrator`).
 
 A scenario is written in the INPUT form (TOML, the shipped ``builtin/S1.toml`` is a full
 example) and resolved into a :class:`Scenario` with every matrix explicit. Units: metres,
@@ -45,7 +50,6 @@ fields by their INPUT-form dotted names (a resolved dict is first converted: ``t
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -54,32 +58,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project, rotation
-from vsgen.runtime.model.camera import A_bar as make_A_bar
+from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project
 from vsgen.runtime.model.kinematics import DH, Chain, fkine
 from vsgen.runtime.scenario.arm import arm_record, read_arm
-from vsgen.runtime.scenario.fields import (  # noqa: F401  (ScenarioError is part of this module's API)
-    _ALTERNATIVES,
+from vsgen.runtime.scenario.fields import (
     _CONTROLLER_DEFAULTS,
     _INTEGRATOR_DEFAULTS,
-    _KEYS,
-    ROT_TOL,
     ScenarioError,
-    _array,
     _check_keys,
     _choice,
     _is_num,
     _num,
     _plain,
-    _points,
-    _pos_int,
-    _ro,
-    _rot,
     _table,
-    _unknown,
-    _vec,
 )
 from vsgen.runtime.scenario.sensing import SensingSettings, check_start_within_limits, parse_sensing
+from vsgen.runtime.scenario.tables import read_camera, read_estimate, read_goal, read_joints, read_points
 
 __all__ = ["ScenarioError", "ControllerSettings", "IntegratorSettings", "Scenario", "BUILTIN",
            "METHODS", "from_input", "check_start"]
@@ -225,83 +219,14 @@ def _resolved(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------- input form -> Scenario
-def _camera(d: Mapping[str, Any]) -> tuple[NDArray, NDArray, NDArray, int, int]:
-    c = _table(d, "camera")
-    if "A_bar" in c:
-        A = _array(c["A_bar"], "camera.A_bar", (2, 3), "a 2x3 list of lists")
-        for (i, j), nm in (((0, 0), "A_bar[0][0] (f*k_u)"), ((1, 1), "A_bar[1][1]")):
-            if not A[i, j] > 0:
-                raise ScenarioError("camera.A_bar", f"{nm} must be positive, got {A[i, j]!r}")
-    else:
-        vals = {}
-        for k in ("fku", "fkv", "u0", "v0"):
-            if k not in c:
-                raise ScenarioError(f"camera.{k}", "missing (give fku, fkv, u0, v0 or A_bar)")
-            vals[k] = _num(c[k], f"camera.{k}", ">0" if k.startswith("fk") else "")
-        phi = _num(c.get("phi_deg", 90.0), "camera.phi_deg")
-        if not 0.0 < phi < 180.0:
-            raise ScenarioError("camera.phi_deg", f"must be in (0, 180) degrees, got {phi!r}")
-        A = _ro(make_A_bar(phi=math.radians(phi), **vals))
-    w = _pos_int(c.get("width"), "camera.width")
-    h = _pos_int(c.get("height"), "camera.height")
-    if "R_c" in c:
-        R = _rot(c["R_c"], "camera.R_c")
-    elif "R_c_axis" in c or "R_c_angle_deg" in c:
-        R = _axis_angle(c, "camera", np.eye(3))
-    else:
-        raise ScenarioError("camera.R_c", "missing (give R_c or R_c_axis + R_c_angle_deg)")
-    if "p_c" not in c:
-        raise ScenarioError("camera.p_c", "missing")
-    return A, R, _vec(c["p_c"], "camera.p_c", 3), w, h
-
-
-def _axis_angle(t: Mapping[str, Any], path: str, R0: NDArray, required: bool = True) -> NDArray:
-    if "R_c_angle_deg" not in t and not required:
-        return _ro(R0)
-    for k in ("R_c_axis", "R_c_angle_deg"):
-        if k not in t:
-            raise ScenarioError(f"{path}.{k}", "missing (R_c_axis and R_c_angle_deg go together)")
-    axis = _vec(t["R_c_axis"], f"{path}.R_c_axis", 3)
-    if not np.linalg.norm(axis) > 0:
-        raise ScenarioError(f"{path}.R_c_axis", "must be a nonzero 3-vector")
-    ang = _num(t["R_c_angle_deg"], f"{path}.R_c_angle_deg")
-    return _ro(R0 @ rotation(axis, math.radians(ang)))
-
-
-def _estimate(d: Mapping[str, Any], A: NDArray, R: NDArray, p: NDArray, X: NDArray):
-    e = _table(d, "estimate", required=False)
-    if "A_bar" in e:
-        Ah = _array(e["A_bar"], "estimate.A_bar", (2, 3), "a 2x3 list of lists")
-    else:
-        su = _num(e.get("fku_scale", 1.0), "estimate.fku_scale", ">0")
-        sv = _num(e.get("fkv_scale", 1.0), "estimate.fkv_scale", ">0")
-        du = _num(e.get("u0_offset", 0.0), "estimate.u0_offset")
-        dv = _num(e.get("v0_offset", 0.0), "estimate.v0_offset")
-        Ah = _ro(np.column_stack([np.diag([su, sv]) @ A[:, :2], A[:, 2] + [du, dv]]))
-    if "R_c" in e:
-        Rh = _rot(e["R_c"], "estimate.R_c")
-    else:
-        Rh = _axis_angle(e, "estimate", R, required="R_c_axis" in e)
-    ph = _vec(e["p_c"], "estimate.p_c", 3) if "p_c" in e else \
-        _ro(p + _vec(e.get("p_c_offset", [0.0] * 3), "estimate.p_c_offset", 3))
-    if "x_p" in e:
-        Xh = _points(e["x_p"], "estimate.x_p", X.shape[1])
-    else:
-        off = _vec(e.get("x_p_offset", [0.0] * 3), "estimate.x_p_offset", 3)
-        noise = _num(e.get("x_p_noise", 0.0), "estimate.x_p_noise", ">=0")
-        seed = _pos_int(e.get("seed", 0), "estimate.seed", 0)
-        U = np.random.default_rng(seed).uniform(-noise, noise, size=(X.shape[1], 3))
-        Xh = _ro(X + off[:, None] + U.T)
-    return Ah, Rh, ph, Xh
-
-
-def _settings(d: Mapping[str, Any]) -> tuple[ControllerSettings, IntegratorSettings]:
+def read_controller(d: Mapping[str, Any]) -> ControllerSettings:
+    """The ``[controller]`` table, its defaults filled in, validated."""
     c = {**_CONTROLLER_DEFAULTS, **_table(d, "controller", required=False)}
     f = "controller."
     sg = c["sign_guard"]
     if not isinstance(sg, bool):
         raise ScenarioError(f + "sign_guard", f"must be true or false, got {sg!r}")
-    ctl = ControllerSettings(
+    return ControllerSettings(
         law=_law(c["law"]), k=_num(c["k"], f + "k", ">0"),
         alpha=_num(c["alpha"], f + "alpha", ">0", ("auto",)),
         epsilon=_num(c["epsilon"], f + "epsilon", ">0"),
@@ -309,13 +234,17 @@ def _settings(d: Mapping[str, Any]) -> tuple[ControllerSettings, IntegratorSetti
         gamma0_target=_num(c["gamma0_target"], f + "gamma0_target", ">0"),
         u_max=_u_max(c["u_max"]),
         ibvs_gain=_num(c["ibvs_gain"], f + "ibvs_gain", ">0"), sign_guard=sg)
+
+
+def read_integrator(d: Mapping[str, Any]) -> IntegratorSettings:
+    """The ``[integrator]`` table, its defaults filled in, validated (dt <= T)."""
     i = {**_INTEGRATOR_DEFAULTS, **_table(d, "integrator", required=False)}
     integ = IntegratorSettings(method=_choice(i["method"], "integrator.method", METHODS),
                                dt=_num(i["dt"], "integrator.dt", ">0"),
                                T=_num(i["T"], "integrator.T", ">0"))
     if integ.dt > integ.T:
         raise ScenarioError("integrator.dt", f"must not exceed T = {integ.T}, got {integ.dt}")
-    return ctl, integ
+    return integ
 
 
 def from_input(d: Mapping[str, Any], check: bool = True,
@@ -337,64 +266,25 @@ def from_input(d: Mapping[str, Any], check: bool = True,
         if not isinstance(d.get(k, ""), str):
             raise ScenarioError(k, f"must be a string, got {d[k]!r}")
     conf = _choice(d["configuration"], "configuration", CONFIGURATIONS)
-    dh, robot_name = read_arm(d, base_dir)
-    A, R, p, w, h = _camera(d)
-    X = _points(_table(d, "points").get("x_p"), "points.x_p")
-    _distinct(X, "points.x_p")
-    Ah, Rh, ph, Xh = _estimate(d, A, R, p, X)
-    q0 = _joints(_table(d, "start").get("q0"), "start.q0", dh.n)
-    g = _table(d, "goal")
-    q_d = _joints(g["q_d"], "goal.q_d", dh.n) if "q_d" in g else None
-    if q_d is None and "p_d" not in g:
-        raise ScenarioError("goal", "missing goal: give q_d or p_d")
-    if q_d is not None:
-        R_rd, x_rd = fkine(q_d, dh)
-        z = mbar(conf, R, p, X, R_rd, x_rd)[2]
-        if np.any(z <= 0):
-            i = int(np.argmax(z <= 0))
-            raise ScenarioError("goal", f"true feature point {i + 1} is behind the camera at "
-                                        f"q_d (z = {z[i]:.4g} m)")
-        p_d = _ro(project(conf, A, R, p, X, R_rd, x_rd)[0])
-        if "p_d" in g:
-            given = _vec(g["p_d"], "goal.p_d", 2 * X.shape[1])
-            if not np.allclose(given, p_d, rtol=0, atol=1e-6):
-                raise ScenarioError("goal.p_d", "disagrees with the projection at goal.q_d "
-                                    f"(max difference {np.max(np.abs(given - p_d)):.3g} px)")
-    else:
-        p_d = _vec(g["p_d"], "goal.p_d", 2 * X.shape[1])
-    ctl, integ = _settings(d)
+    arm, robot_name = read_arm(d, base_dir)
+    A, R_c, p_c, w, h = read_camera(d)
+    X = read_points(d)
+    Ah, Rh, ph, Xh = read_estimate(d, A, R_c, p_c, X)
+    q0 = read_joints(_table(d, "start").get("q0"), "start.q0", arm.n)
+    q_d, p_d = read_goal(d, conf, arm, A, R_c, p_c, X)
+    ctl, integ = read_controller(d), read_integrator(d)
     for table in ("sensing", "monitors"):
         _table(d, table, required=False)
-    sensing = parse_sensing(d, dh.n, integ.dt, integ.T)
+    sensing = parse_sensing(d, arm.n, integ.dt, integ.T)
     check_start_within_limits(q0, sensing)
     s = Scenario(name=d["name"], description=d.get("description", ""), configuration=conf,
-                 arm=dh, robot_name=robot_name, A_bar=A, R_c=R, p_c=p, x_p=X, width=w,
+                 arm=arm, robot_name=robot_name, A_bar=A, R_c=R_c, p_c=p_c, x_p=X, width=w,
                  height=h, A_bar_hat=Ah, R_c_hat=Rh, p_c_hat=ph, x_p_hat=Xh, q0=q0, q_d=q_d,
                  p_d=p_d, controller=ctl, integrator=integ, inputs=copy.deepcopy(d),
                  sensing=sensing)
     if check:
         check_start(s)
     return s
-
-
-def _distinct(X: NDArray[np.float64], field: str) -> None:
-    """Refuse two feature points at the same place (their rows of the interaction matrix are
-    equal, so the point set carries less information than its size says)."""
-    scale = max(float(np.max(np.abs(X))), 1.0)
-    for i in range(X.shape[1]):
-        for j in range(i + 1, X.shape[1]):
-            if float(np.linalg.norm(X[:, i] - X[:, j])) <= 1e-9 * scale:
-                raise ScenarioError(field, f"points {i + 1} and {j + 1} are the same point "
-                                    f"{X[:, i].tolist()}: feature points must be distinct")
-
-
-def _joints(x: Any, field: str, n: int) -> NDArray[np.float64]:
-    if x is None:
-        raise ScenarioError(field, "missing")
-    if not (isinstance(x, list) and len(x) == n):
-        raise ScenarioError(field, f"must be a list of {n} numbers (one per joint of the "
-                                   f"robot), got {x!r}")
-    return _vec(x, field, n)
 
 
 def check_start(s: Scenario) -> None:
