@@ -1,5 +1,5 @@
 """The camera-rate loop in the generated C entry point: the same run as the numpy and CasADi
-routes for the same seed, and the issue's command on the C backend (compiles: integration)."""
+routes for the same seed, and the camera-rate command on the C backend (compiles: integration)."""
 from __future__ import annotations
 
 import json
@@ -47,7 +47,7 @@ def test_c_numpy_and_casadi_agree_for_the_same_seed(name):
         assert ref["q"][:, 5].min() >= 0.75 - 1e-12
 
 
-def test_the_issue_command_on_the_c_backend(tmp_path):
+def test_the_camera_rate_command_on_the_c_backend(tmp_path):
     """`vsgen simulate S1 --set camera.rate_hz=30 --set camera.latency_s=0.033 --set
     camera.noise_px=0.5`: p_meas − p has σ = 0.5 px at the frames, changes only at frame
     times and lags by the latency; the summary carries the verdict fields."""
