@@ -52,7 +52,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     ScenarioError
         Unknown name, missing file or a bad field (the error's ``field`` names it).
     """
-    from vsgen.runtime.io.simulate_cli import load_source  # noqa: PLC0415
+    from vsgen.runtime.io.simulate_cli import load_source
     return load_source(os.fspath(name_or_path))
 
 
@@ -87,8 +87,8 @@ def new_scenario(robot: Any, q_d: Any, *, configuration: str = "camera_in_hand",
     ScenarioError
         A bad argument (``field`` is its name: ``"q_d"``, ``"points"``, ``"robot"``...).
     """
-    from vsgen.runtime.scenario.builder import new_input  # noqa: PLC0415
-    from vsgen.runtime.scenario.interop import camera_table, robot_table  # noqa: PLC0415
+    from vsgen.runtime.scenario.builder import new_input
+    from vsgen.runtime.scenario.interop import camera_table, robot_table
     cam = None if camera is None else camera_table(camera, configuration,
                                                    pose=configuration == "camera_in_hand")
     d = new_input(robot_table(robot), list(q_d), configuration=configuration, points=points,
@@ -107,7 +107,7 @@ def scenario_from(scenario: Scenario | str | os.PathLike[str], *, robot: Any = N
     wrong calibration keeps its stated errors relative to the new camera; the points, q0 and
     q_d are kept, so they must suit the new arm (see :func:`new_scenario` otherwise).
     """
-    from vsgen.runtime.scenario.interop import camera_table, robot_table  # noqa: PLC0415
+    from vsgen.runtime.scenario.interop import camera_table, robot_table
     s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     changes: dict[str, Any] = {}
     if robot is not None:
@@ -153,7 +153,7 @@ def simulate(scenario: Scenario | str | os.PathLike[str], *, backend: str = "c",
     BackendError
         The generated code cannot be loaded (e.g. no C compiler for ``backend="c"``).
     """
-    from vsgen.runtime.sim.simulation import Simulation  # noqa: PLC0415
+    from vsgen.runtime.sim.simulation import Simulation
     if overrides is not None and not isinstance(overrides, dict):
         raise ScenarioError("overrides", f"must be a dict of dotted field names to values, got "
                                          f"{type(overrides).__name__}")
@@ -177,5 +177,5 @@ def figures(result: SimResult) -> dict[str, Any]:
         File stem (``"image_plane"``, ``"feature_errors"``, ...) to Figure; a notebook shows
         one by evaluating it, a script saves it with ``fig.savefig(path)``.
     """
-    from vsgen.runtime.io.plots import result_figures  # noqa: PLC0415
+    from vsgen.runtime.io.plots import result_figures
     return result_figures(result)

@@ -30,7 +30,7 @@ def load_backend(configuration: str, backend: str = "c", *, allow_modified: bool
     if backend not in BACKENDS:
         raise BackendError(f"backend '{backend}' is not known; allowed: {', '.join(BACKENDS)}")
     if manifest is None:
-        from .locate import find_manifest  # noqa: PLC0415
+        from .locate import find_manifest
         manifest = find_manifest(n_points, n_joints, generated)
     if configuration not in manifest.configurations:
         raise BackendError(f"configuration '{configuration}' is not in the generated manifest; "

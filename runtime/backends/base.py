@@ -59,9 +59,10 @@ def _flat_chain(arm: Arm) -> tuple[Array, Array, Array]:
 
 @dataclass
 class ClosedLoopState:
-    """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ (column-major), s], with
-    v_theta = Θ̃ᵀΓ⁻¹Θ̃ (s in the kernel) the parameter part of the Lyapunov function (NaN when the true Θ is unknown).
-    The number of joints follows from the sizes: len(x) = n + p + p² + 1."""
+    """State of the adaptive loop as one flat vector x = [q, Θ̂, Γ (column-major), v_theta], with
+    v_theta = Θ̃ᵀΓ⁻¹Θ̃ (``s`` in the kernel's layout) the parameter part of the Lyapunov function
+    (NaN when the true Θ is unknown). The number of joints follows from the sizes:
+    len(x) = n_joints + n_params + n_params² + 1."""
 
     x: Array
     n_params: int
@@ -81,8 +82,8 @@ class ClosedLoopState:
 
     @property
     def Gamma(self) -> Array:
-        p, n = self.n_params, self.n_joints
-        return self.x[n + p:n + p + p * p].reshape(p, p, order="F")
+        m, n = self.n_params, self.n_joints
+        return self.x[n + m:n + m + m * m].reshape(m, m, order="F")
 
     @property
     def v_theta(self) -> float:
@@ -94,25 +95,25 @@ class ClosedLoopState:
     @classmethod
     def initial(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
                 theta: ArrayLike | None = None) -> ClosedLoopState:
-        """The state at t = 0; s = Θ̃ᵀΓ⁻¹Θ̃ with Γ⁻¹ exact when Γ is diagonal."""
+        """The state at t = 0; v_theta = Θ̃ᵀΓ⁻¹Θ̃ with Γ⁻¹ exact when Γ is diagonal."""
         G = np.asarray(Gamma, float)
-        s = float("nan")
+        v_theta = float("nan")
         if theta is not None:
             tt = np.asarray(theta, float) - np.asarray(theta_hat, float)
             d = np.diagonal(G)
             if np.array_equal(G, np.diag(d)):
-                s = float(tt @ (tt / d))
+                v_theta = float(tt @ (tt / d))
             else:
-                s = float(tt @ np.linalg.solve(G, tt))
-        return cls.pack(q, theta_hat, G, s)
+                v_theta = float(tt @ np.linalg.solve(G, tt))
+        return cls.pack(q, theta_hat, G, v_theta)
 
     @classmethod
     def pack(cls, q: ArrayLike, theta_hat: ArrayLike, Gamma: ArrayLike,
-             s: float) -> ClosedLoopState:
-        p = np.asarray(theta_hat).size
+             v_theta: float) -> ClosedLoopState:
+        n_params = np.asarray(theta_hat).size
         x = np.concatenate([np.asarray(q, float), np.asarray(theta_hat, float),
-                            np.asarray(Gamma, float).ravel(order="F"), [float(s)]])
-        return cls(x, p)
+                            np.asarray(Gamma, float).ravel(order="F"), [float(v_theta)]])
+        return cls(x, n_params)
 
 
 INFO_KEYS = ("u", "p", "z", "p_hat", "z_hat")
@@ -184,7 +185,7 @@ class Backend:
                 return metadata.version(dist)
             except metadata.PackageNotFoundError:
                 return None
-        from vsgen import __version__  # noqa: PLC0415 (the top package imports the runtime lazily)
+        from vsgen import __version__  # here: the top package imports the runtime lazily
         return {"vsgen_version": __version__, "backend": self.name,
                 "manifest_sha256": self.manifest.sha256, **self._build_info(),
                 "python": platform.python_version(), "numpy": np.__version__,

@@ -22,7 +22,7 @@ __all__ = ["AdaptiveLaw", "with_theta"]
 
 def with_theta(state: Any, theta_hat: NDArray[np.float64],
                theta: NDArray[np.float64] | None = None) -> Any:
-    """A copy of ``state`` with Θ̂ replaced; s = Θ̃ᵀΓ⁻¹Θ̃ recomputed for the new Θ̂ (the only
+    """A copy of ``state`` with Θ̂ replaced; v_theta = Θ̃ᵀΓ⁻¹Θ̃ recomputed for the new Θ̂ (the only
     place outside the integrator that needs a solve with Γ)."""
     new = state.copy()
     new.x[new.n_joints:new.n_joints + new.n_params] = theta_hat

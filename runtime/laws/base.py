@@ -3,8 +3,8 @@
 A law is set up once from the scenario and the loaded backend (:class:`Start`: the plant at
 t = 0, Θ and Θ̂(0)); it then builds its *loop*, the object the driver integrates:
 
-* ``controller.initial_state(loop)``: the state at t = 0 (with ``q``, ``theta_hat`` and ``s``
-  attributes, ``s`` the parameter part of V or NaN);
+* ``controller.initial_state(loop)``: the state at t = 0 (with ``q``, ``theta_hat`` and ``v_theta``
+  attributes, ``v_theta`` the parameter part of V or NaN);
 * ``loop.run(state, dt, n, method)``: ``n`` fixed steps; the final state and, per step, the
   state at its start and its outputs (:data:`ROW_KEYS`, one row a step);
 * ``loop.step(state, dt, method)``: one step, ``(state, info)``; ``loop.evaluate(state)``: the

@@ -54,7 +54,7 @@ def dh_from_rtb(robot: Any) -> DH:
 
 def rtb_model_names() -> list[str]:
     """The class names of ``roboticstoolbox.models.DH`` (needs the toolbox)."""
-    import roboticstoolbox as rtb  # noqa: PLC0415 (optional: the robots extra)
+    import roboticstoolbox as rtb  # optional: the robots extra
     return sorted(n for n in dir(rtb.models.DH) if not n.startswith("_")
                   and isinstance(getattr(rtb.models.DH, n), type))
 
@@ -62,7 +62,7 @@ def rtb_model_names() -> list[str]:
 def rtb_model(name: str) -> Any:
     """An instance of ``roboticstoolbox.models.DH.<name>`` (case-insensitive name)."""
     try:
-        import roboticstoolbox as rtb  # noqa: PLC0415 (optional: the robots extra)
+        import roboticstoolbox as rtb  # optional: the robots extra
     except ImportError:
         raise ToolboxError("rtb: models need roboticstoolbox: pip install 'vsgen[robots]'") \
             from None

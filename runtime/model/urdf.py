@@ -68,13 +68,13 @@ def chain_from_joints(kinds: Sequence[str], origins: Sequence[ArrayLike],
 def chain_from_urdf(path: str | os.PathLike[str], base_link: str, tip_link: str) -> Chain:
     """The revolute chain from ``base_link`` to ``tip_link`` of the URDF at ``path``."""
     try:
-        import yourdfpy  # noqa: PLC0415 (optional: the robots extra)
+        import yourdfpy  # optional: the robots extra
     except ImportError:
         raise URDFError("reading a URDF needs yourdfpy: pip install 'vsgen[robots]'") from None
     try:
         robot = yourdfpy.URDF.load(os.fspath(path), load_meshes=False, build_scene_graph=False,
                                    build_collision_scene_graph=False)
-    except Exception as e:  # noqa: BLE001 (the parser raises many kinds)
+    except Exception as e:   # the parser raises many kinds
         raise URDFError(f"cannot read {os.fspath(path)!r} as URDF: {e}") from None
     by_child = {j.child: j for j in robot.robot.joints}
     links = {link.name for link in robot.robot.links}

@@ -8,6 +8,6 @@ __all__ = [*_scenario_all, "load", "from_dict", "builtin_toml", "builtin_descrip
            "with_overrides", "replace"]
 
 
-def __getattr__(name: str):  # noqa: ANN202 (LAWS is looked up lazily: the laws import us)
-    from vsgen.runtime.scenario import scenario as _module  # noqa: PLC0415
+def __getattr__(name: str):  # LAWS is looked up lazily: the laws import this package
+    from vsgen.runtime.scenario import scenario as _module
     return getattr(_module, name)

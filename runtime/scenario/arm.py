@@ -67,7 +67,7 @@ def _transform(x: Any, field: str) -> NDArray[np.float64]:
 def arm_by_name(name: Any) -> tuple[Arm, str]:
     """A built-in arm or ``rtb:<Model>`` by name; errors name ``robot.name``."""
     if isinstance(name, str) and name.lower().startswith(RTB_PREFIX):
-        from vsgen.runtime.model.toolboxes import ToolboxError, dh_from_rtb, rtb_model  # noqa: PLC0415
+        from vsgen.runtime.model.toolboxes import ToolboxError, dh_from_rtb, rtb_model
         try:
             return dh_from_rtb(rtb_model(name[len(RTB_PREFIX):])), name
         except ToolboxError as e:
@@ -111,7 +111,7 @@ def _chain_table(rob: Mapping[str, Any]) -> Chain:
 
 
 def _urdf(rob: Mapping[str, Any], base_dir: Path | None) -> tuple[Chain, str]:
-    from vsgen.runtime.model.urdf import URDFError, chain_from_urdf  # noqa: PLC0415
+    from vsgen.runtime.model.urdf import URDFError, chain_from_urdf
     path = rob["urdf"]
     if not isinstance(path, str) or not path:
         raise ScenarioError("robot.urdf", f"must be a path to a URDF file, got {path!r}")

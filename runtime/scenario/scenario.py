@@ -87,13 +87,13 @@ UNLIMITED = "none"   # controller.u_max: no limit on |u|
 def __getattr__(name: str) -> Any:
     """``LAWS``: the registered control laws (looked up when asked: the laws import this module)."""
     if name == "LAWS":
-        from vsgen.runtime.laws import names  # noqa: PLC0415
+        from vsgen.runtime.laws import names
         return names()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _law(x: Any) -> str:
-    from vsgen.runtime.laws import names  # noqa: PLC0415 (see __getattr__)
+    from vsgen.runtime.laws import names  # here: see __getattr__
     return str(_choice(x, "controller.law", names()))
 
 

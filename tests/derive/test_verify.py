@@ -405,7 +405,10 @@ def test_sympy_reference_rebuild_of_21_and_33(models, name):
     x_r, p_c = _sym_vector(["xr1", "xr2", "xr3"]), _sym_vector(["pc1", "pc2", "pc3"])
     nu = _sym_vector([f"nu{k}" for k in range(1, 7)])
     v, w = nu[:3, 0], nu[3:, 0]
-    S = lambda a: sp.Matrix([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])  # noqa: E731
+
+    def S(a):
+        return sp.Matrix([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
     R_dot = S(w) * R_r
 
     def ddt(expr):

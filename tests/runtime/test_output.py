@@ -95,7 +95,7 @@ def test_interrupted_run_keeps_marked_partial(tmp_path: Path, exc_type: type[Bas
 
 def test_crash_while_writing_a_file_leaves_no_torn_file(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    def torn(fh, **arrays):  # noqa: ANN001
+    def torn(fh, **arrays):
         fh.write(b"PK\x03\x04 half a zip")
         raise KeyboardInterrupt
 

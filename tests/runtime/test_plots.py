@@ -142,7 +142,7 @@ def test_errors_axis_is_log_with_thresholds(tmp_path: Path, monkeypatch: pytest.
     seen = {}
     real_save = plots.save
 
-    def spy(fig, path):  # noqa: ANN001
+    def spy(fig, path):
         seen[path.name] = fig.axes[0]
         return real_save(fig, path)
 

@@ -16,13 +16,13 @@ import pytest
 from vsgen.runtime.sim.monitors import STATUSES
 
 pytest.importorskip("distributed")
-from distributed import LocalCluster  # noqa: E402
+from distributed import LocalCluster
 
-from vsgen.studies import sweep_run  # noqa: E402
-from vsgen.studies.sweep import sweep_main  # noqa: E402
-from vsgen.studies.sweep_figures import FIGURES, wilson  # noqa: E402
-from vsgen.studies.sweep_run import Journal, run_one  # noqa: E402
-from vsgen.studies.sweep_spec import SweepError, build_campaign, load_sweep_file, parse_dist, row_seed  # noqa: E402
+from vsgen.studies import sweep_run
+from vsgen.studies.sweep import sweep_main
+from vsgen.studies.sweep_figures import FIGURES, wilson
+from vsgen.studies.sweep_run import Journal, run_one
+from vsgen.studies.sweep_spec import SweepError, build_campaign, load_sweep_file, parse_dist, row_seed
 
 BASE = ["S1", "--T", "0.3", "--seed", "1", "--no-progress"]
 RESULT_COLS = ("run", "seed", "status", "t_1px", "rms_final", "pred_rms_final", "max_abs_u",

@@ -37,7 +37,10 @@ def test_quick_report_has_every_section_and_its_files(report):
 def test_quick_report_content_is_measured(report):
     _, out = report
     md = (out / "report.md").read_text(encoding="utf-8")
-    sec = lambda i: md.split(f"## {SECTIONS[i]}")[1].split("\n## ")[0]  # noqa: E731
+
+    def sec(i):
+        return md.split(f"## {SECTIONS[i]}")[1].split("\n## ")[0]
+
     assert "fails (erratum" in sec(1) and "erratum 8" in sec(0)
     for law in ("adaptive law", "IBVS, true calibration", "IBVS, wrong calibration",
                 "transpose law, Θ̂ frozen"):
