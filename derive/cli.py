@@ -6,6 +6,7 @@ import json
 import sys
 
 from .errors import DerivationError, VerificationError
+from .geometry import CONFIGURATIONS
 
 
 def verify_main(argv: list[str]) -> int:
@@ -15,7 +16,7 @@ def verify_main(argv: list[str]) -> int:
     ap.add_argument("--points", type=int, default=4, help="number of feature points (>= 4)")
     ap.add_argument("--joints", type=int, default=6,
                     help="joints of the arm of the finite-difference check (>= 1)")
-    ap.add_argument("--configuration", choices=["camera_in_hand", "fixed_camera"], action="append",
+    ap.add_argument("--configuration", choices=sorted(CONFIGURATIONS), action="append",
                     help="restrict to one configuration (repeatable)")
     ap.add_argument("--states", type=int, default=50, help="random states per numeric check (>= 50)")
     ap.add_argument("--engine", choices=["symengine", "sympy"], default="symengine",

@@ -10,6 +10,8 @@ from ..model import kinematics
 from .base import Array, Backend, BackendError, Fn
 from .manifest import Manifest
 
+MAX_CHAINS = 8   # arms whose chain form is kept (a run uses one)
+
 
 class NumpyBackend(Backend):
     name = "numpy"
@@ -48,10 +50,17 @@ class NumpyBackend(Backend):
         return f
 
     def _robot(self, fn: str) -> Fn:
+        built: dict[tuple[bytes, ...], kinematics.Chain] = {}   # by value: validated once per arm
+
         def chain(pre: Array, post: Array, offset: Array) -> kinematics.Chain:
             def blocks(flat: Array) -> Array:
                 return np.transpose(flat.reshape(-1, 4, 4), (0, 2, 1))   # column-major 4×4s
-            return kinematics.Chain(pre=blocks(pre), post=blocks(post), offset=offset)
+            key = tuple(np.asarray(a, float).tobytes() for a in (pre, post, offset))
+            if key not in built:
+                if len(built) >= MAX_CHAINS:
+                    built.clear()
+                built[key] = kinematics.Chain(pre=blocks(pre), post=blocks(post), offset=offset)
+            return built[key]
         if fn == "fkine":
             return lambda q, *arm: kinematics.fkine(q, chain(*arm))
         return lambda q, *arm: (kinematics.jacob0(q, chain(*arm)),)

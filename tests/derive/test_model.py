@@ -23,11 +23,6 @@ def rodrigues(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
 
 
-@pytest.fixture(scope="module")
-def models():
-    return {name: Model(cfg, 4) for name, cfg in CONFIGURATIONS.items()}
-
-
 # --- bad input -----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("n", [3, 0, -2, 4.0, True])

@@ -24,11 +24,6 @@ TERM = r"(m[12][123]|c[123])((?:\*(?:x[123]_\d+|pc[123]))*)"
 NAME = re.compile(rf"^{TERM}(\+{TERM})*$")
 
 
-@pytest.fixture(scope="module")
-def models():
-    return {name: Model(cfg, N_POINTS) for name, cfg in CONFIGURATIONS.items()}
-
-
 def random_unknowns(m: Model, rng):
     """Random numbers for every unknown (any numbers: Θ entries are polynomials)."""
     A = rng.normal(size=(2, 3))

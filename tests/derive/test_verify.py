@@ -1,7 +1,8 @@
 """`vsgen verify`: every identity passes, the errata are reported as expected failures, the
 JSON output and the exit code, a broken identity is caught, and SymPy agrees with SymEngine.
 
-The full verification (≈ 6 s) runs once, through the real command line, and its JSON is shared.
+The full verification runs once, in process on the session's models, and its rows (the JSON
+the command prints) are shared; the command line itself is run once, in the integration tier.
 """
 import dataclasses
 import json
@@ -37,14 +38,13 @@ def cli_run():
 
 
 @pytest.fixture(scope="module")
-def rows(cli_run):
-    assert cli_run.returncode == 0, cli_run.stderr
-    return json.loads(cli_run.stdout)
-
-
-@pytest.fixture(scope="module")
-def models():
-    return {name: Model(cfg, 4) for name, cfg in CONFIGURATIONS.items()}
+def rows(models):
+    """What `vsgen verify --json` prints (verify.run's checks), on the shared models."""
+    results = []
+    for name in CONFIG_NAMES:
+        results += verify.check_model(models[name])
+        results.append(verify.finite_difference_check(models[name]))
+    return json.loads(json.dumps([r.to_json() for r in results], ensure_ascii=False))
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +63,12 @@ def find(rows, configuration, identity_part, method_part=""):
 
 @pytest.mark.integration
 def test_cli_json_exit_code_and_keys(cli_run, rows):
-    assert cli_run.returncode == 0
+    assert cli_run.returncode == 0, cli_run.stderr
     assert "FAILED" not in cli_run.stderr
+    cli_rows = json.loads(cli_run.stdout)
+    assert [(r["configuration"], r["identity"], r["method"], r["passed"]) for r in cli_rows] == \
+        [(r["configuration"], r["identity"], r["method"], r["passed"]) for r in rows]
+    rows = cli_rows
     assert isinstance(rows, list) and rows
     for r in rows:
         assert isinstance(r, dict)

@@ -159,8 +159,8 @@ def args_of(be, fn: str, d: dict) -> dict:
 # --- fixtures ------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def refs():
-    return {cfg: Reference(Model(CONFIGURATIONS[cfg], 4)) for cfg in CONFIGS}
+def refs(models):
+    return {cfg: Reference(models[cfg]) for cfg in CONFIGS}
 
 
 @pytest.fixture(scope="module")

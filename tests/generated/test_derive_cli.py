@@ -49,7 +49,9 @@ def test_source_checkout_is_detected_here():
 
 
 @pytest.mark.integration
-def test_check_after_one_byte_change_in_a_casadi_file(tmp_path, capsys):
+def test_check_after_one_byte_change_in_a_casadi_file(tmp_path, capsys, monkeypatch, derived_tree):
+    # --check's fresh derivation is the session's tree (derived once for every test reading it)
+    monkeypatch.setattr(emit, "generate", lambda out, *a, **k: shutil.copytree(derived_tree(), out))
     tree = tmp_path / "generated"
     shutil.copytree(generated_dir(), tree, ignore=shutil.ignore_patterns("__pycache__"))
     target = tree / "camera_in_hand" / "core.casadi"

@@ -75,11 +75,9 @@ def test_six_points_two_concurrent_first_runs_both_succeed(tmp_path):
     assert not [p for p in (cache / "derived").iterdir() if p.name.startswith(".")]  # no leftovers
 
 
-def test_generated_option_uses_the_named_tree_and_checks_its_size(tmp_path):
+def test_generated_option_uses_the_named_tree_and_checks_its_size(tmp_path, derived_tree):
     case, cache = _toml(tmp_path, 5), tmp_path / "cache"
-    tree = tmp_path / "g5"
-    subprocess.run([sys.executable, "-m", "vsgen", "derive", "--out", str(tree), "--points", "5"],
-                   check=True, capture_output=True)
+    tree = derived_tree(points=5)
     env = {**os.environ, "VSGEN_CACHE": str(cache)}
     ok = subprocess.run([sys.executable, "-m", "vsgen", "simulate", str(case), "--generated",
                          str(tree), "--out", str(tmp_path / "run"), "--no-figures", "--quiet"],

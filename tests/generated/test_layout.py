@@ -54,10 +54,8 @@ def test_header_defines_and_manifest_come_from_the_table(cfg):
     assert not re.search(r"params \+ \d|info \+ \d|\bx \+ 6\b", kernel_c), "hand-written offset"
 
 
-def test_symbol_table_covers_every_model_symbol():
-    from vsgen.derive.geometry import CONFIGURATIONS
-    from vsgen.derive.model import Model
-    m = Model(CONFIGURATIONS["camera_in_hand"], 4)
+def test_symbol_table_covers_every_model_symbol(models):
+    m = models["camera_in_hand"]
     table = layout.symbol_inputs(4, m.p)
     syms = (list(m.x.all()) + list(m.s.R_r) + list(m.s.x_r) + list(m.s.nu) + list(m.s.p)
             + list(m.s.p_d) + list(m.s.p_hat) + list(m.theta_hat))

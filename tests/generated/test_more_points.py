@@ -19,11 +19,8 @@ STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wno-unused-
 
 
 @pytest.fixture(scope="module")
-def tree(tmp_path_factory):
-    out = tmp_path_factory.mktemp("g5") / "generated"
-    subprocess.run([sys.executable, "-m", "vsgen.derive", "--points", "5", "--out", str(out)],
-                   check=True, capture_output=True)
-    return out
+def tree(derived_tree):
+    return derived_tree(points=5)
 
 
 def test_five_point_kernel_compiles_strict(tree, tmp_path):

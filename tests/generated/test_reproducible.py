@@ -1,5 +1,9 @@
 """`vsgen derive` is byte-reproducible, `--check` catches a stale or tampered tree, and the
-committed generated/ carries a fixed preamble, no dates, and a complete manifest."""
+committed generated/ carries a fixed preamble, no dates, and a complete manifest.
+
+Derivations: the session's tree (hash seed 0) and one more here with another hash seed, for the
+byte comparison; one real `vsgen derive --check` of the committed tree. The checks of copies run
+`--check` in process on the session's fresh tree (what it compares against), not re-deriving."""
 from __future__ import annotations
 
 import filecmp
@@ -67,16 +71,12 @@ def differences(a: Path, b: Path) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def fresh(tmp_path_factory) -> tuple[Path, Path]:
-    """Two trees from `vsgen derive --out`, run at once with different hash seeds."""
-    base = tmp_path_factory.mktemp("derive")
-    a, b = base / "seed0", base / "seed4242"
-    procs = [vsgen("derive", "--out", str(a), seed="0", wait=False),
-             vsgen("derive", "--out", str(b), seed="4242", wait=False)]
-    for proc in procs:
-        out, err = proc.communicate(timeout=300)
-        assert proc.returncode == 0, f"vsgen derive failed ({proc.returncode}):\n{out}\n{err}"
-    return a, b
+def fresh(tmp_path_factory, derived_tree) -> tuple[Path, Path]:
+    """Two trees from `vsgen derive --out` with different hash seeds (0: the session's)."""
+    b = tmp_path_factory.mktemp("derive") / "seed4242"
+    rc, out, err = vsgen("derive", "--out", str(b), seed="4242")
+    assert rc == 0, f"vsgen derive failed ({rc}):\n{out}\n{err}"
+    return derived_tree(), b
 
 
 @pytest.fixture
@@ -85,6 +85,26 @@ def fresh_copy(fresh, tmp_path) -> Path:
     dst = tmp_path / "generated"
     shutil.copytree(fresh[1], dst)
     return dst
+
+
+@pytest.fixture
+def check(fresh, monkeypatch, capsys):
+    """``check(tree)``: `vsgen derive --check --out tree` in process, (exit code, stdout,
+    stderr), its fresh derivation being the session's tree."""
+    from vsgen.derive import emit
+
+    def generate(out, n_points=4, **kwargs):
+        assert n_points == 4 and kwargs.get("n_joints", 6) == 6, "the session tree is N=4, n=6"
+        shutil.copytree(fresh[0], out)
+
+    monkeypatch.setattr(emit, "generate", generate)
+
+    def run(tree: Path) -> tuple[int, str, str]:
+        capsys.readouterr()
+        rc = emit.main(["--check", "--out", str(tree)])
+        got = capsys.readouterr()
+        return rc, got.out, got.err
+    return run
 
 
 @pytest.fixture(scope="module")
@@ -127,13 +147,13 @@ def _flip_byte(path: Path) -> None:
     path.write_bytes(bytes(data))
 
 
-def test_check_passes_on_fresh_copy(fresh_copy):
-    rc, out, err = vsgen("derive", "--check", "--out", str(fresh_copy))
+def test_check_passes_on_fresh_copy(fresh_copy, check):
+    rc, out, err = check(fresh_copy)
     assert rc == 0, f"--check of an up-to-date copy exited {rc}:\n{out}\n{err}"
 
 
 @pytest.mark.parametrize("how", ["edit_c", "delete", "add"])
-def test_check_fails_on_tampered_copy(fresh_copy, how):
+def test_check_fails_on_tampered_copy(fresh_copy, check, how):
     cfg = "fixed_camera"
     copy_of_generated = fresh_copy
     if how == "edit_c":
@@ -145,7 +165,7 @@ def test_check_fails_on_tampered_copy(fresh_copy, how):
     else:
         rel = f"{cfg}/stray.c"
         (copy_of_generated / rel).write_text(f"/* {PREAMBLE} */\n")
-    rc, out, err = vsgen("derive", "--check", "--out", str(copy_of_generated))
+    rc, out, err = check(copy_of_generated)
     assert rc == 1, f"--check of a tampered copy ({how} {rel}) exited {rc}:\n{out}\n{err}"
     assert rel in out + err, f"--check does not name {rel}:\n{out}\n{err}"
 

@@ -23,11 +23,8 @@ Q_D = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
 
 
 @pytest.fixture(scope="module")
-def tree(tmp_path_factory):
-    out = tmp_path_factory.mktemp("g7") / "generated"
-    subprocess.run([sys.executable, "-m", "vsgen", "derive", "--joints", "7", "--out", str(out)],
-                   check=True, capture_output=True)
-    return out
+def tree(derived_tree):
+    return derived_tree(joints=7)
 
 
 def test_manifest_records_seven_joints(tree):

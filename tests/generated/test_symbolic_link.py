@@ -15,8 +15,8 @@ DP = ct.POINTER(ct.c_double)
 
 
 @pytest.mark.parametrize("cfg", sorted(CONFIGURATIONS))
-def test_kernel_step_equals_symbolic_control_and_update_regressor(cfg):
-    m = Model(CONFIGURATIONS[cfg], 4)
+def test_kernel_step_equals_symbolic_control_and_update_regressor(models, cfg):
+    m = models[cfg]
     ev = Evaluator(m)
     th = se.DenseMatrix(m.p, 1, list(m.theta_hat))
     alpha_sym = se.Symbol("alpha_")
