@@ -11,6 +11,7 @@ offset_j, and optional ``base`` and ``tool`` transforms: T = base · Π_j link_j
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -76,6 +77,11 @@ class DH:
     def n(self) -> int:
         """Number of joints."""
         return int(self.a.size)
+
+    @cached_property
+    def chain(self) -> Chain:
+        """The chain form (:func:`chain_of`), converted once per arm (the table is read-only)."""
+        return chain_of(self)
 
     @property
     def plain(self) -> bool:
@@ -220,7 +226,7 @@ def chain_of(dh: DH) -> Chain:
 
 
 def _as_chain(arm: DH | Chain) -> Chain:
-    return chain_of(arm) if isinstance(arm, DH) else arm
+    return arm.chain if isinstance(arm, DH) else arm
 
 
 def _check_q(q: ArrayLike, n: int) -> NDArray[np.float64]:

@@ -50,7 +50,7 @@ def test_each_rule_can_fail(line):
     assert problems(line)
 
 
-@pytest.mark.parametrize("line", ["docs/errata.md#erratum-7", "notes = []", "a/tmp/b",
+@pytest.mark.parametrize("line", ["docs/conventions.md#frames-and-jacobian", "notes = []", "a/tmp/b",
                                   "a tissue", "color '#1f77b4'", "tmp_path / 'work' / 'x'"])
 def test_ordinary_text_passes(line):
     assert not problems(line)
