@@ -24,6 +24,8 @@ class NumpyBackend(Backend):
             raise BackendError(f"cannot load the generated numpy module {path}")
         self.mod: Any = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(self.mod)
+        # the arms' chains by value: each is built and validated once, not at every call
+        self._chains: dict[tuple[bytes, ...], kinematics.Chain] = {}
 
     def _impl(self, fn: str) -> Fn:
         m = self.mod
@@ -50,7 +52,7 @@ class NumpyBackend(Backend):
         return f
 
     def _robot(self, fn: str) -> Fn:
-        built: dict[tuple[bytes, ...], kinematics.Chain] = {}   # by value: validated once per arm
+        built = self._chains
 
         def chain(pre: Array, post: Array, offset: Array) -> kinematics.Chain:
             def blocks(flat: Array) -> Array:
