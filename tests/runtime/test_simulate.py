@@ -60,6 +60,7 @@ def run_cli(argv, tmp_path=None):
 
 
 # ------------------------------------------------------------------ backends agree
+@pytest.mark.integration   # a whole run on the CasADi route; 20 steps are a unit test of test_backends
 @pytest.mark.parametrize("name", ["S1", "S2"])
 def test_c_and_casadi_agree_to_1e9(name, backends):
     s = short(name)
@@ -420,6 +421,7 @@ def _interrupt_at(monkeypatch, t_stop):
     monkeypatch.setattr(HealthMonitor, "sample", sample)
 
 
+@pytest.mark.integration   # a command-line run that draws its figures
 def test_ctrl_c_leaves_a_marked_partial_folder(tmp_path, monkeypatch):
     _interrupt_at(monkeypatch, 0.05)
     out = tmp_path / "run"
@@ -453,6 +455,7 @@ def test_uninterruptible_run_reraises(backends, monkeypatch):
 
 
 # ------------------------------------------------------------------ the command line
+@pytest.mark.integration   # two command-line runs, one drawing every figure
 def test_cli_writes_a_complete_folder_that_reproduces_the_run(tmp_path):
     out = tmp_path / "s1"
     rc, stdout, err = run_cli(["S1", "--T", "0.2", "--out", str(out)])
