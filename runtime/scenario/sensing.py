@@ -154,10 +154,10 @@ def parse_sensing(d: Mapping[str, Any], n_joints: int, dt: float, T: float) -> S
     return settings
 
 
-def check_start_within_limits(q0: NDArray[np.float64], s: SensingSettings) -> None:
+def check_start_within_limits(q0: NDArray[np.float64], sensing: SensingSettings) -> None:
     """The start pose must respect the joint limits (a real arm cannot start beyond them)."""
-    for bound, name, bad in ((s.q_min, "q_min", lambda q, b: q < b),
-                             (s.q_max, "q_max", lambda q, b: q > b)):
+    for bound, name, bad in ((sensing.q_min, "q_min", lambda q, b: q < b),
+                             (sensing.q_max, "q_max", lambda q, b: q > b)):
         if bound is None:
             continue
         for j, (q, b) in enumerate(zip(q0, bound, strict=False)):
