@@ -72,6 +72,7 @@ def _build_and_load(args: tuple[str, str]) -> float:
     return _load(lib.path)
 
 
+@pytest.mark.integration   # four processes compiling at once
 def test_concurrent_builds_of_one_library_all_succeed(tmp_path):
     src = _source(tmp_path / "src")
     cache = str(tmp_path / "cache")
