@@ -23,7 +23,7 @@ import casadi as ca
 import symengine as se
 import sympy
 
-from . import casadi_functions, layout, numpy_printer
+from . import casadi_functions, laws, layout, numpy_printer
 from .errors import DerivationError
 from .geometry import CONFIGURATIONS
 from .model import Model
@@ -39,7 +39,7 @@ PUBLIC = ["theta", "pixels", "predict", "regressors", "Pi", "control", "interact
 
 # the modules whose content decides generated/ (verification code does not)
 DERIVATION_MODULES = ("symbols.py", "geometry.py", "parameterization.py", "model.py", "robot.py",
-                      "casadi_functions.py", "numpy_printer.py", "layout.py", "emit.py")
+                      "casadi_functions.py", "numpy_printer.py", "layout.py", "laws.py", "emit.py")
 
 
 def source_hash() -> str:
@@ -129,13 +129,58 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     c_fns = [_renamed(fns[n], f"{prefix}_{n}") for n in PUBLIC]
     c_fns += [_renamed(robot_fns[n], f"{prefix}_{n}") for n in ("fkine", "jacob0")]
     _codegen(c_fns, f"{prefix}_functions", folder)
+    subs, blk = _kernel_subs(m, fns["core"], c_fns, prefix, blocks, n_joints)
+    _write_template("kernel", subs, folder / prefix)
+    _write_template("sensing", dict(subs, GUARD=f"{prefix.upper()}_SENSING_H",
+                                    SENSING_HEADER=f"{prefix}_sensing.h"), folder / prefix)
+    laws_entry = _write_laws(subs, folder / prefix)
+    (folder / "numpy_functions.py").write_text(numpy_printer.module(m, PREAMBLE))
+    par = m.param
+    return {
+        "title": m.config.title,
+        "roles": m.config.roles,
+        "sizes": {"p": m.p, "r1": len(par.theta1[0]), "r2": len(par.theta2[0]), "N": m.n_points},
+        "c_prefix": prefix,
+        "numpy_module": "numpy_functions.py",
+        "c_sources": [f"{prefix}_{s}.c" for s in C_PARTS],
+        "c_headers": [f"{prefix}_{s}.h" for s in C_PARTS],
+        "functions": {name: dict(_signature(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
+        "kernel": _kernel_entry(subs, blk, prefix),
+        "laws": laws_entry,
+        "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
+                   "group": e.group} for j, e in enumerate(par.entries)],
+        "theta1": [list(map(int, idx)) for idx in par.theta1],
+        "theta2": [list(map(int, idx)) for idx in par.theta2],
+    }
 
-    core = fns["core"]
-    n, p = m.n_points, m.p
+
+# the C files of a configuration: CasADi's functions, the paper's kernel, its camera-rate
+# loop, and the laws beyond the paper's
+C_PARTS = ("functions", "kernel", "sensing", "laws")
+
+
+def _write_template(name: str, subs: dict[str, Any], stem: Path) -> None:
+    """templates/<name>.{c,h}.in filled with ``subs`` into <stem>_<name>.{c,h}."""
+    for ext in ("c", "h"):
+        text = Template((TEMPLATES / f"{name}.{ext}.in").read_text()).substitute(subs)
+        stem.with_name(f"{stem.name}_{name}.{ext}").write_text(text)
+
+
+def _signature(f: ca.Function) -> dict[str, Any]:
+    return {"inputs": [{"name": f.name_in(i), "shape": list(f.size_in(i))} for i in range(f.n_in())],
+            "outputs": [{"name": f.name_out(i), "shape": list(f.size_out(i)),
+                         "nnz": f.nnz_out(i), "dense": f.sparsity_out(i).is_dense()}
+                        for i in range(f.n_out())],
+            "operations": f.n_instructions()}
+
+
+def _kernel_subs(m: Model, core: ca.Function, used: list[ca.Function], prefix: str,
+                 blocks: Table | None, n_joints: int) -> tuple[dict[str, Any], Blocks]:
+    """The kernel template's substitutions (sparsity patterns, sizes, layouts) and its blocks."""
+    n, p, cfg = m.n_points, m.p, m.config.name
     sp = {k: core.sparsity_out(i) for i, k in enumerate(core.name_out())}
     wb_ptr, wb_col, wb_nz = _rows_of(sp["Wbar"], 2 * n)
     zd_ptr, zd_col, zd_nz = _rows_of(sp["Zd"], n)
-    used = c_fns
     subs: dict[str, Any] = dict(
         PREAMBLE=PREAMBLE, CONFIG=cfg, PREFIX=prefix, GUARD=f"{prefix.upper()}_KERNEL_H",
         HEADER=f"{prefix}_kernel.h", FUNCTIONS_HEADER=f"{prefix}_functions.h",
@@ -160,46 +205,32 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     private, public = _layout_text(prefix, blk)
     subs.update(WORK_SIZE=layout.total(blk["work"]), IWORK_SIZE=subs["CASADI_IW"] + 1,
                 KERNEL_LAYOUT=private, HEADER_LAYOUT=public, HEADER_CODES=layout.c_codes(prefix),
-                LAYOUT_HASH=layout.layout_hash(blk))
-    for ext in ("c", "h"):
-        text = Template((TEMPLATES / f"kernel.{ext}.in").read_text()).substitute(subs)
-        (folder / f"{prefix}_kernel.{ext}").write_text(text)
-    sensing = dict(subs, GUARD=f"{prefix.upper()}_SENSING_H", SENSING_HEADER=f"{prefix}_sensing.h")
-    for ext in ("c", "h"):  # the camera-rate loop, on the kernel's public layouts
-        text = Template((TEMPLATES / f"sensing.{ext}.in").read_text()).substitute(sensing)
-        (folder / f"{prefix}_sensing.{ext}").write_text(text)
-    (folder / "numpy_functions.py").write_text(numpy_printer.module(m, PREAMBLE))
+                LAYOUT_HASH=layout.layout_hash(blk), SIZES=sizes)
+    return subs, blk
 
-    def sig(f: ca.Function) -> dict[str, Any]:
-        return {"inputs": [{"name": f.name_in(i), "shape": list(f.size_in(i))} for i in range(f.n_in())],
-                "outputs": [{"name": f.name_out(i), "shape": list(f.size_out(i)),
-                             "nnz": f.nnz_out(i), "dense": f.sparsity_out(i).is_dense()}
-                            for i in range(f.n_out())],
-                "operations": f.n_instructions()}
 
-    par = m.param
-    return {
-        "title": m.config.title,
-        "roles": m.config.roles,
-        "sizes": {"p": p, "r1": len(par.theta1[0]), "r2": len(par.theta2[0]), "N": n},
-        "c_prefix": prefix,
-        "numpy_module": "numpy_functions.py",
-        "c_sources": [f"{prefix}_functions.c", f"{prefix}_kernel.c", f"{prefix}_sensing.c"],
-        "c_headers": [f"{prefix}_functions.h", f"{prefix}_kernel.h", f"{prefix}_sensing.h"],
-        "functions": {name: dict(sig(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
-        "kernel": {"work_size": subs["WORK_SIZE"], "iwork_size": subs["IWORK_SIZE"],
-                   "n_state": layout.total(blk["state"]), "n_params": layout.total(blk["params"]),
-                   "n_info": layout.total(blk["info"]), "n_small": layout.total(blk["small"]),
-                   "layout": blk, "layout_hash": subs["LAYOUT_HASH"],
-                   "methods": dict(layout.METHODS),
-                   "errors": {str(code): {"name": suffix.lower(), "what": what,
-                                          "function": f"{prefix}_{what}" if code <= 4 else None}
-                              for code, suffix, what in layout.ERRORS}},
-        "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
-                   "group": e.group} for j, e in enumerate(par.entries)],
-        "theta1": [list(map(int, idx)) for idx in par.theta1],
-        "theta2": [list(map(int, idx)) for idx in par.theta2],
-    }
+def _kernel_entry(subs: dict[str, Any], blk: Blocks, prefix: str) -> dict[str, Any]:
+    """The manifest's ``kernel`` entry of a configuration."""
+    return {"work_size": subs["WORK_SIZE"], "iwork_size": subs["IWORK_SIZE"],
+            "n_state": layout.total(blk["state"]), "n_params": layout.total(blk["params"]),
+            "n_info": layout.total(blk["info"]), "n_small": layout.total(blk["small"]),
+            "layout": blk, "layout_hash": subs["LAYOUT_HASH"],
+            "methods": dict(layout.METHODS),
+            "errors": {str(code): {"name": suffix.lower(), "what": what,
+                                   "function": f"{prefix}_{what}" if code <= 4 else None}
+                       for code, suffix, what in layout.ERRORS}}
+
+
+def _write_laws(subs: dict[str, Any], stem: Path) -> dict[str, Any]:
+    """The laws' closed loop (templates/laws.*.in) and its manifest entry."""
+    prefix = subs["PREFIX"]
+    blk = laws.resolve(subs["SIZES"])
+    private, public = laws.c_layout(prefix, blk)
+    law_subs = dict(subs, GUARD=f"{prefix.upper()}_LAWS_H", LAWS_HEADER=f"{prefix}_laws.h",
+                    LAWS_LAYOUT=private, LAWS_HEADER_LAYOUT=public,
+                    LAWS_LAYOUT_HASH=layout.layout_hash(blk), LAWS_CODES=laws.c_codes(prefix))
+    _write_template("laws", law_subs, stem)
+    return laws.manifest_entry(prefix, blk, layout.total(blk["work"]), subs["CASADI_IW"] + 1)
 
 
 def generate(out: Path, n_points: int = 4, blocks: Table | None = None,

@@ -117,4 +117,5 @@ class Controller(ABC):
         ctl = self.scenario.controller
         return {"k": ctl.k, "alpha": None, "alpha_rule": None, "epsilon": ctl.epsilon,
                 "u_max": ctl.u_max, "ibvs_gain": None, "gamma0": None, "gamma0_scale": None,
-                "gamma0_target": None, "stability_number_goal": self.goal_stability()}
+                "gamma0_target": None, "stability_number_goal": self.goal_stability(),
+                "law_options": None, "excitation": None}   # the laws of dls.py fill these

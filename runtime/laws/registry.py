@@ -13,7 +13,7 @@ __all__ = ["register", "names", "get", "BUILTIN_MODULES", "DEFAULT_LAW"]
 
 # imported on first use (the laws import the scenario package, which validates against us)
 BUILTIN_MODULES = ("vsgen.runtime.laws.adaptive", "vsgen.runtime.laws.ibvs",
-                   "vsgen.runtime.laws.transpose_frozen")
+                   "vsgen.runtime.laws.transpose_frozen", "vsgen.runtime.laws.dls")
 
 DEFAULT_LAW = "adaptive"   # controller.law when a scenario gives none
 

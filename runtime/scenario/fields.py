@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsgen.errors import FieldError
+from vsgen.runtime.laws.options import LAW_FIELDS
 from vsgen.runtime.laws.registry import DEFAULT_LAW
 from vsgen.runtime.model.camera import is_rotation
 
@@ -36,7 +37,7 @@ _KEYS: dict[str, tuple[str, ...]] = {
     "start": ("q0",),
     "goal": ("q_d", "p_d"),
     "controller": ("law", "k", "alpha", "epsilon", "gamma0", "gamma0_target", "u_max",
-                   "ibvs_gain", "sign_guard"),
+                   "ibvs_gain", "sign_guard", *LAW_FIELDS),   # the laws' own: laws/options.py
     "integrator": ("method", "dt", "T"),
     "sensing": ("seed",),
     "monitors": ("on_fov_exit",),

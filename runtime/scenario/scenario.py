@@ -47,13 +47,15 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
+from dataclasses import field as dc_field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from vsgen.runtime.laws.options import validate as validate_law_fields
 from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project, rotation
 from vsgen.runtime.model.camera import A_bar as make_A_bar
 from vsgen.runtime.model.kinematics import DH, Chain, fkine
@@ -124,6 +126,7 @@ class ControllerSettings:
     u_max: float | None   # None: no limit ("none" in files)
     ibvs_gain: float
     sign_guard: bool
+    options: dict[str, Any] = dc_field(default_factory=dict)   # laws/options.py fields given
 
 
 @dataclass(frozen=True)
@@ -212,8 +215,9 @@ class Scenario:
             "q0": self.q0.tolist(),
             "q_d": None if self.q_d is None else self.q_d.tolist(),
             "p_d": self.p_d.tolist(),
-            "controller": {f.name: _resolved(getattr(self.controller, f.name))
-                           for f in fields(self.controller)},
+            "controller": {**{f.name: _resolved(getattr(self.controller, f.name))
+                              for f in fields(self.controller) if f.name != "options"},
+                           **self.controller.options},
             "integrator": {f.name: getattr(self.integrator, f.name)
                            for f in fields(self.integrator)},
             **({"sensing": self.sensing.to_input()} if self.sensing.active else {}),
@@ -315,7 +319,7 @@ def _settings(d: Mapping[str, Any]) -> tuple[ControllerSettings, IntegratorSetti
                                T=_num(i["T"], "integrator.T", ">0"))
     if integ.dt > integ.T:
         raise ScenarioError("integrator.dt", f"must not exceed T = {integ.T}, got {integ.dt}")
-    return ctl, integ
+    return replace(ctl, options=validate_law_fields(c, integ.T)), integ
 
 
 def from_input(d: Mapping[str, Any], check: bool = True,

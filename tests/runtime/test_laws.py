@@ -18,10 +18,13 @@ from vsgen.runtime.scenario import ScenarioError
 from vsgen.runtime.sim.simulation import Simulation, simulate
 
 RUNTIME = Path(vsgen.runtime.__file__).parent
-BUILTIN_LAWS = ("adaptive", "ibvs_true", "ibvs_wrong", "transpose_frozen")
+PAPER_LAWS = ("adaptive", "ibvs_true", "ibvs_wrong", "transpose_frozen")
+# the laws beyond the paper's (runtime/laws/dls.py, tests/runtime/test_laws_dls.py)
+DLS_LAWS = ("dls", "dls_excite", "dls_frozen", "dls_gauge", "dls_history", "hybrid")
+BUILTIN_LAWS = tuple(sorted(PAPER_LAWS + DLS_LAWS))
 
 
-def test_registry_holds_the_four_laws_and_feeds_scenario_and_cli():
+def test_registry_holds_the_laws_and_feeds_scenario_and_cli():
     assert laws.names() == BUILTIN_LAWS
     assert sc.LAWS == laws.names()
     choices = next(a.choices for a in simulate_cli._parser()._actions if a.dest == "controller")
@@ -93,7 +96,7 @@ def test_registering_a_taken_name_is_an_error(monkeypatch):
         registry.register(Clash)
 
 
-@pytest.mark.parametrize("law", BUILTIN_LAWS)
+@pytest.mark.parametrize("law", PAPER_LAWS)
 def test_each_law_reports_its_own_setup(law):
     sim = Simulation("S1", "numpy", controller=law)
     ctl = sim.controller
