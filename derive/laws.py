@@ -24,6 +24,7 @@ PARAMS: tuple[Entry, ...] = (
     ("history_gain", "1"), ("history_s", "1"),
     ("excitation_amplitude", "1"), ("excitation_s", "1"),
     ("switch_px", "1"), ("k_transpose", "1"),
+    ("theta_scale", "P"),              # S of the recorded-data estimate: |Θ̂(0)|, floored
 )
 # q and t first: a log row is the state up to Gamma (q, t, Θ̂)
 STATE: tuple[Entry, ...] = (("q", "NJ"), ("t", "1"), ("theta_hat", "P"), ("Gamma", "P * P"),
@@ -36,6 +37,7 @@ WORK: tuple[Entry, ...] = (
     ("R_r", "9"), ("x_r", "3"), ("J_r", "6 * NJ"), ("M", "NR * NJ"), ("A", "NJ * NJ"),
     ("e", "NR"), ("p_tilde", "NR"), ("W3", "NR * P"), ("Wbar", "NR * P"), ("W3M", "NR * P"),
     ("Wm", "NR * P"), ("Zd", "N * P"), ("g", "P"), ("Y", "NR * P"), ("Ga", "P"),
+    ("HS", "P * P"), ("TW", "P"), ("TV", "P"),   # the recorded-data estimate's factor, iterates
     ("casadi", "CASADI_W"),
     ("k1", "NX"), ("k2", "NX"), ("k3", "NX"), ("k4", "NX"), ("xs", "NX"),
 )
@@ -52,6 +54,7 @@ OPTIONS: dict[str, tuple[str, ...]] = {"matrix": MATRICES, "estimator": ESTIMATO
                                        "gauge": GAUGES}
 C_OPTION_TAG = {"matrix": "MATRIX", "estimator": "EST", "gauge": "GAUGE"}
 METHODS: tuple[tuple[str, int], ...] = (("rk4", 0), ("euler", 1))
+INVERSE_ITERATIONS = 200   # of the recorded-data estimate (each: two triangular solves)
 ERRORS: tuple[tuple[int, str, str], ...] = (
     (1, "FKINE", "fkine"), (2, "JACOB0", "jacob0"), (3, "PIXELS", "pixels"),
     (4, "MATRIX", "Pi or interaction"), (5, "PREDICT", "predict"),
@@ -81,6 +84,7 @@ def c_codes(prefix: str) -> str:
     lines = [f"#define {prefix}_{C_OPTION_TAG[opt]}_{value.upper()} {code}"
              for opt, values in OPTIONS.items() for code, value in enumerate(values)]
     lines += [f"#define {prefix}_LAWS_{name.upper()} {code}" for name, code in METHODS]
+    lines.append(f"#define {prefix}_LAWS_INVERSE_ITERATIONS {INVERSE_ITERATIONS}")
     lines += [f"#define {prefix}_LAWS_ERR_{suffix} {code}  /* {what} */"
               for code, suffix, what in ERRORS]
     return "\n".join(lines)
@@ -95,4 +99,5 @@ def manifest_entry(prefix: str, blocks: dict[str, list[dict[str, int | str]]],
             "n_params": layout.total(blocks["params"]),
             "options": {k: list(v) for k, v in OPTIONS.items()}, "methods": dict(METHODS),
             "errors": {str(code): what for code, _, what in ERRORS},
+            "inverse_iterations": INVERSE_ITERATIONS,
             "entry": f"{prefix}_laws_sim_run"}

@@ -41,7 +41,8 @@ extern "C" {
 #define vsgen_camera_in_hand_LAWS_PARAM_EXCITATION_S 247
 #define vsgen_camera_in_hand_LAWS_PARAM_SWITCH_PX 248
 #define vsgen_camera_in_hand_LAWS_PARAM_K_TRANSPOSE 249
-#define vsgen_camera_in_hand_LAWS_PARAM_SIZE 250
+#define vsgen_camera_in_hand_LAWS_PARAM_THETA_SCALE 250
+#define vsgen_camera_in_hand_LAWS_PARAM_SIZE 370
 #define vsgen_camera_in_hand_LAWS_STATE_Q 0
 #define vsgen_camera_in_hand_LAWS_STATE_T 6
 #define vsgen_camera_in_hand_LAWS_STATE_THETA_HAT 7
@@ -56,7 +57,7 @@ extern "C" {
 #define vsgen_camera_in_hand_LAWS_INFO_SCALE 30
 #define vsgen_camera_in_hand_LAWS_INFO_PROJECTIONS 31
 #define vsgen_camera_in_hand_LAWS_INFO_SIZE 32
-#define vsgen_camera_in_hand_LAWS_LAYOUT_HASH "8e3b20a10935d6e9"
+#define vsgen_camera_in_hand_LAWS_LAYOUT_HASH "8f7bbad7c298b39d"
 const char* vsgen_camera_in_hand_laws_layout_hash(void);
 
 /* The options' codes (the values of the matrix, estimator and gauge parameters), the
@@ -71,6 +72,7 @@ const char* vsgen_camera_in_hand_laws_layout_hash(void);
 #define vsgen_camera_in_hand_GAUGE_NORM 1
 #define vsgen_camera_in_hand_LAWS_RK4 0
 #define vsgen_camera_in_hand_LAWS_EULER 1
+#define vsgen_camera_in_hand_LAWS_INVERSE_ITERATIONS 200
 #define vsgen_camera_in_hand_LAWS_ERR_FKINE 1  /* fkine */
 #define vsgen_camera_in_hand_LAWS_ERR_JACOB0 2  /* jacob0 */
 #define vsgen_camera_in_hand_LAWS_ERR_PIXELS 3  /* pixels */

@@ -37,7 +37,8 @@
 #define LP_EXCITATION_S 247  /* 1 */
 #define LP_SWITCH_PX 248  /* 1 */
 #define LP_K_TRANSPOSE 249  /* 1 */
-#define LP_SIZE 250
+#define LP_THETA_SCALE 250  /* 120 */
+#define LP_SIZE 370
 #define LS_Q 0  /* 6 */
 #define LS_T 6  /* 1 */
 #define LS_THETA_HAT 7  /* 120 */
@@ -67,13 +68,16 @@
 #define LW_G 4468  /* 120 */
 #define LW_Y 4588  /* 960 */
 #define LW_GA 5548  /* 120 */
-#define LW_CASADI 5668  /* 238 */
-#define LW_K1 5906  /* 28927 */
-#define LW_K2 34833  /* 28927 */
-#define LW_K3 63760  /* 28927 */
-#define LW_K4 92687  /* 28927 */
-#define LW_XS 121614  /* 28927 */
-#define LW_SIZE 150541
+#define LW_HS 5668  /* 14400 */
+#define LW_TW 20068  /* 120 */
+#define LW_TV 20188  /* 120 */
+#define LW_CASADI 20308  /* 238 */
+#define LW_K1 20546  /* 28927 */
+#define LW_K2 49473  /* 28927 */
+#define LW_K3 78400  /* 28927 */
+#define LW_K4 107327  /* 28927 */
+#define LW_XS 136254  /* 28927 */
+#define LW_SIZE 165181
 #define NX LS_SIZE
 
 int vsgen_fixed_camera_laws_work_size(void) { return LW_SIZE; }
@@ -260,7 +264,7 @@ static int estimator_rates(const double* x, const double* params, const double* 
     for (j = 0; j < P; ++j) { a += th[j] * td[j]; b += th[j] * th[j]; }
     if (b > 0.0) for (j = 0; j < P; ++j) td[j] -= (a / b) * th[j];
   }
-  if (est == vsgen_fixed_camera_EST_HISTORY && (hs < 0.0 || x[LS_T] < hs)) {
+  if (est == vsgen_fixed_camera_EST_HISTORY && (hs < 0.0 || x[LS_T] < hs)) {  /* recording */
     double* Hd = dx + LS_H;
     for (r = 0; r < NR; ++r) {
       for (j = 0; j < P; ++j) {
@@ -274,6 +278,70 @@ static int estimator_rates(const double* x, const double* params, const double* 
     }
   }
   return n_proj;
+}
+
+/* The recorded-data estimate at the end of the recording window: the direction minimising
+ * v'Hv over the sphere of the scaled parameters (v = S w, |w| = 1, S = diag(theta_scale)), i.e.
+ * the null vector of S H S (H Theta = 0: the recorded rows vanish on the true ray), by inverse
+ * iteration on S H S + delta I (Cholesky, delta raised until it is definite); theta_hat keeps
+ * its norm and takes the sign that agrees with it. Returns 0 or SINGULAR. */
+static int recorded_estimate(const double* H, const double* S, double* theta_hat, double* A,
+                             double* w, double* v) {
+  double tr = 0.0, delta, nt = 0.0, nv = 0.0, dot = 0.0;
+  int i, j, r, it, tries, ok = 0;
+  for (i = 0; i < P; ++i) tr += S[i] * S[i] * H[i * P + i];
+  if (!(tr > 0.0)) return vsgen_fixed_camera_LAWS_ERR_SINGULAR;
+  for (tries = 0, delta = 1e-15 * tr; tries < 12 && !ok; ++tries, delta *= 10.0) {
+    ok = 1;
+    for (j = 0; j < P && ok; ++j) {           /* lower Cholesky factor in A (row-major) */
+      double d = S[j] * H[j * P + j] * S[j] + delta;
+      for (r = 0; r < j; ++r) d -= A[j * P + r] * A[j * P + r];
+      if (!(d > 0.0)) { ok = 0; break; }
+      d = sqrt(d);
+      A[j * P + j] = d;
+      for (i = j + 1; i < P; ++i) {
+        double s = S[i] * H[j * P + i] * S[j];
+        for (r = 0; r < j; ++r) s -= A[i * P + r] * A[j * P + r];
+        A[i * P + j] = s / d;
+      }
+    }
+  }
+  if (!ok) return vsgen_fixed_camera_LAWS_ERR_SINGULAR;
+  for (i = 0; i < P; ++i) w[i] = theta_hat[i] / S[i];
+  for (it = 0; it < vsgen_fixed_camera_LAWS_INVERSE_ITERATIONS; ++it) {
+    double n2 = 0.0;
+    for (i = 0; i < P; ++i) {
+      double s = w[i];
+      for (r = 0; r < i; ++r) s -= A[i * P + r] * v[r];
+      v[i] = s / A[i * P + i];
+    }
+    for (i = P - 1; i >= 0; --i) {
+      double s = v[i];
+      for (r = i + 1; r < P; ++r) s -= A[r * P + i] * w[r];
+      w[i] = s / A[i * P + i];
+    }
+    for (i = 0; i < P; ++i) n2 += w[i] * w[i];
+    n2 = sqrt(n2);
+    if (!(n2 > 0.0)) return vsgen_fixed_camera_LAWS_ERR_SINGULAR;
+    for (i = 0; i < P; ++i) w[i] /= n2;
+  }
+  for (i = 0; i < P; ++i) {
+    v[i] = S[i] * w[i];
+    nt += theta_hat[i] * theta_hat[i];
+    nv += v[i] * v[i];
+    dot += v[i] * theta_hat[i];
+  }
+  nt = sqrt(nt / nv) * (dot < 0.0 ? -1.0 : 1.0);
+  for (i = 0; i < P; ++i) theta_hat[i] = nt * v[i];
+  return 0;
+}
+
+/* After a step from time t0: the recorded-data estimate when the step ended the window. */
+static int end_of_window(const double* params, double t0, double* x) {
+  const double hs = params[LP_HISTORY_S];
+  if ((int)params[LP_ESTIMATOR] != vsgen_fixed_camera_EST_HISTORY || !(hs > 0.0)) return 0;
+  if (!(t0 < hs && x[LS_T] >= hs)) return 0;
+  return 1;
 }
 
 int vsgen_fixed_camera_laws_rhs(const double* x, const double* params, double* dx, double* info,
@@ -381,10 +449,16 @@ static int step_active(const double* x, const double* params, double dt, int met
 int vsgen_fixed_camera_laws_sim_step(const double* x, const double* params, double dt, int method,
                             double* x_next, double* info, double* work, long long* iwork) {
   const int n = active_size(params);
+  double t0 = x[LS_T];
+  int status;
   if (!(dt >= 0.0)) return vsgen_fixed_camera_LAWS_ERR_ARGUMENT;
   if (method != vsgen_fixed_camera_LAWS_RK4 && method != vsgen_fixed_camera_LAWS_EULER) return vsgen_fixed_camera_LAWS_ERR_METHOD;
   if (x_next != x) memcpy(x_next + n, x + n, sizeof(double) * (NX - n));
-  return step_active(x, params, dt, method, x_next, info, work, iwork, n);
+  status = step_active(x, params, dt, method, x_next, info, work, iwork, n);
+  if (status == 0 && end_of_window(params, t0, x_next))
+    status = recorded_estimate(x_next + LS_H, params + LP_THETA_SCALE, x_next + LS_THETA_HAT,
+                               work + LW_HS, work + LW_TW, work + LW_TV);
+  return status;
 }
 
 int vsgen_fixed_camera_laws_sim_run(const double* x0, const double* params, double dt, int method,
@@ -401,6 +475,11 @@ int vsgen_fixed_camera_laws_sim_run(const double* x0, const double* params, doub
     status = step_active(x_buf, params, dt, method, x_final, log_info + (long)j * LI_SIZE, work,
                          iwork, n);
     if (status != 0) return status;
+    if (end_of_window(params, x_buf[LS_T], x_final)) {
+      status = recorded_estimate(x_final + LS_H, params + LP_THETA_SCALE,
+                                 x_final + LS_THETA_HAT, work + LW_HS, work + LW_TW, work + LW_TV);
+      if (status != 0) return status;
+    }
     memcpy(x_buf, x_final, sizeof(double) * n);
   }
   return 0;

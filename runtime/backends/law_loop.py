@@ -43,6 +43,7 @@ class LawOptions:
     excitation_s: float
     switch_px: float                # 0: never the transpose law
     k_transpose: float
+    theta_scale: Array              # S of the recorded-data estimate (|Θ̂(0)|, floored)
 
     def code(self, name: str) -> int:
         return OPTION_VALUES[name].index(getattr(self, name))
@@ -214,7 +215,40 @@ class PythonLawLoop(_Common):
             k3 = self.rhs(x + 0.5 * dt * k2)[0]
             k4 = self.rhs(x + dt * k3)[0]
             out[:m] = x[:m] + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)[:m]
-        return LawState(out, self.n_joints, self.n_params), info
+        new = LawState(out, self.n_joints, self.n_params)
+        hs = self.opts.history_s
+        if self.opts.estimator == "history" and hs > 0 and state.t < hs <= new.t:
+            new = new.with_theta(recorded_estimate(new.H, self.opts.theta_scale, new.theta_hat,
+                                                   self.inverse_iterations))
+        return new, info
+
+    inverse_iterations = 200
+
+
+def recorded_estimate(H: Array, S: Array, theta_hat: Array, iterations: int) -> Array:
+    """The null vector of S H S by inverse iteration on S H S + δI (δ raised until the Cholesky
+    factor exists), mapped back by S, with |Θ̂|'s norm and the sign agreeing with Θ̂ (as the C)."""
+    A = S[:, None] * H * S[None, :]
+    tr = float(np.trace(A))
+    if not tr > 0:
+        raise BackendError("recorded-data estimate: no data recorded (H = 0)")
+    delta, factor = 1e-15 * tr, None
+    for _ in range(12):
+        try:
+            factor = np.linalg.cholesky(A + delta * np.eye(A.shape[0]))
+            break
+        except np.linalg.LinAlgError:
+            delta *= 10.0
+    if factor is None:
+        raise BackendError("recorded-data estimate: S H S + δI not positive definite")
+    w = theta_hat / S
+    for _ in range(iterations):
+        w = np.linalg.solve(factor.T, np.linalg.solve(factor, w))
+        w = w / np.linalg.norm(w)
+    v = S * w
+    sign = -1.0 if v @ theta_hat < 0 else 1.0
+    out: Array = sign * np.linalg.norm(theta_hat) / np.linalg.norm(v) * v
+    return out
 
 
 class CLawLoop(_Common):
@@ -244,7 +278,8 @@ class CLawLoop(_Common):
             "estimator": opts.code("estimator"), "gauge": opts.code("gauge"),
             "history_gain": opts.history_gain, "history_s": opts.history_s,
             "excitation_amplitude": opts.excitation_amplitude, "excitation_s": opts.excitation_s,
-            "switch_px": opts.switch_px, "k_transpose": opts.k_transpose})
+            "switch_px": opts.switch_px, "k_transpose": opts.k_transpose,
+            "theta_scale": opts.theta_scale})
         self.errors, self.methods = spec["errors"], spec["methods"]
         self.work = np.zeros(spec["work_size"])
         self.iwork = np.zeros(spec["iwork_size"], dtype=np.int64)

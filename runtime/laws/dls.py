@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from vsgen.runtime.backends.law_loop import LawOptions, LawState, law_loop
 from vsgen.runtime.laws.adaptive import AdaptiveLaw
 from vsgen.runtime.laws.base import Start, kernel_u_max
-from vsgen.runtime.laws.options import ALL_RECORDED, LAW_FIELDS
+from vsgen.runtime.laws.options import ALL_RECORDED, LAW_FIELDS, check_excitation
 from vsgen.runtime.laws.registry import register
 from vsgen.runtime.scenario import Scenario
 from vsgen.runtime.scenario.fields import ScenarioError
@@ -36,7 +36,7 @@ class DampedLeastSquares(AdaptiveLaw):
     guards_sign_in_run = True
     defaults: ClassVar[dict[str, Any]] = {
         "dls_gain": 2.0, "mu": 1.0, "matrix": "Pi", "estimator": "paper", "gauge": "none",
-        "history_gain": 10.0, "history_s": ALL_RECORDED, "excitation_amplitude": 0.0,
+        "history_gain": 0.0, "history_s": 1.0, "excitation_amplitude": 0.0,
         "excitation_s": 0.0, "switch_px": 0.0}
 
     def __init__(self, scenario: Scenario, backend: Any, start: Start, dt: float) -> None:
@@ -44,6 +44,7 @@ class DampedLeastSquares(AdaptiveLaw):
             raise ScenarioError("controller.law", f"the {self.name} law runs the ideal loop only "
                                 "(no camera rate, latency or noise yet): remove the camera's "
                                 "rate_hz/latency_s/noise_px or pick another law")
+        check_excitation({**self.defaults, **scenario.controller.options}, scenario.integrator.T)
         super().__init__(scenario, backend, start, dt)
 
     def options(self) -> dict[str, Any]:
@@ -61,7 +62,13 @@ class DampedLeastSquares(AdaptiveLaw):
             history_s=-1.0 if hs == ALL_RECORDED else float(hs),
             excitation_amplitude=float(o["excitation_amplitude"]),
             excitation_s=float(o["excitation_s"]) if o["excitation_amplitude"] > 0 else 0.0,
-            switch_px=float(o["switch_px"]), k_transpose=ctl.k)
+            switch_px=float(o["switch_px"]), k_transpose=ctl.k, theta_scale=self.theta_scale())
+
+    def theta_scale(self) -> NDArray[np.float64]:
+        """S of the recorded-data estimate: the magnitudes of Θ̂(0) (a priori knowledge of the
+        entries' sizes), floored at 1e-9 of the largest so that S is invertible."""
+        mag = np.abs(self.start.theta_hat0)
+        return np.maximum(mag, 1e-9 * float(np.max(mag)))
 
     def loop(self) -> Any:
         s = self.scenario
@@ -151,7 +158,7 @@ class ExcitedHistory(HistoryLaw):
     """The history estimator after a short excitation phase."""
     name = "dls_excite"
     title = "damped least squares, history estimator after an excitation phase"
-    defaults = {**HistoryLaw.defaults, "excitation_amplitude": 0.05, "excitation_s": 1.0}
+    defaults = {**HistoryLaw.defaults, "excitation_amplitude": 0.01, "excitation_s": 1.0}
 
 
 @register

@@ -32,9 +32,9 @@ LAW_FIELDS: dict[str, LawField] = {
                        choices=MATRICES),
     "estimator": LawField("how Θ̂ moves", choices=ESTIMATORS),
     "gauge": LawField("scale gauge of Θ̂: none, or |Θ̂| kept at |Θ̂(0)|", choices=GAUGES),
-    "history_gain": LawField("gain γ_h of the recorded-data term", ">0"),
-    "history_s": LawField("recording window (s) of the history estimator", ">0",
-                          words=(ALL_RECORDED,)),
+    "history_gain": LawField("gain γ_h of the continuous recorded-data term (0: off)", ">=0"),
+    "history_s": LawField("recording window (s) of the history estimator, at whose end Θ̂ "
+                          "jumps to the recorded-data estimate", ">0", words=(ALL_RECORDED,)),
     "excitation_amplitude": LawField("amplitude (rad) of the excitation motion", ">=0"),
     "excitation_s": LawField("duration (s) of the excitation phase", ">=0"),
     "switch_px": LawField("RMS error (px) above which the transpose law −kΠ̂ᵀe acts (0: never)",
@@ -68,11 +68,17 @@ def validate(table: Mapping[str, Any], horizon: float | None = None) -> dict[str
     """The laws' fields given in a ``[controller]`` table, checked (ScenarioError naming the
     field and what is allowed); ``horizon``: the run's T, which the excitation must end before."""
     out = {name: _one(name, table[name]) for name in LAW_FIELDS if name in table}
-    amp, dur = out.get("excitation_amplitude", 0.0), out.get("excitation_s", 0.0)
+    check_excitation(out, horizon)
+    return out
+
+
+def check_excitation(options: Mapping[str, Any], horizon: float | None) -> None:
+    """An excitation needs a duration that ends inside the run (fields not given: not checked;
+    the laws check their merged fields again)."""
+    amp, dur = options.get("excitation_amplitude", 0.0), options.get("excitation_s")
     if amp > 0 and dur == 0:
         raise _error("excitation_s", "must be > 0 when excitation_amplitude is given "
                                      f"(amplitude {amp} rad), got 0")
-    if horizon is not None and amp > 0 and dur >= horizon:
+    if horizon is not None and amp > 0 and dur is not None and dur >= horizon:
         raise _error("excitation_s", f"must end before the run does (integrator.T = {horizon} s), "
                                      f"got {dur}")
-    return out

@@ -33,7 +33,12 @@ def test_a_bad_law_field_is_refused_naming_it_and_what_is_allowed(field, value, 
 
 def test_the_excitation_needs_a_duration_inside_the_run():
     with pytest.raises(ScenarioError, match="controller.excitation_s"):
-        _with(excitation_amplitude=0.1)
+        _with(excitation_amplitude=0.1, excitation_s=0)
+    # not given: the law's default duration decides (dls has none, dls_excite one second)
+    with pytest.raises(ScenarioError, match="controller.excitation_s"):
+        Simulation(_with(excitation_amplitude=0.1), "numpy", controller="dls")
+    assert Simulation(_with(excitation_amplitude=0.1), "numpy",
+                      controller="dls_excite").controller.law_options().excitation_s == 1.0
     with pytest.raises(ScenarioError, match="integrator.T"):
         _with(excitation_amplitude=0.1, excitation_s=10.0)
     assert _with(excitation_amplitude=0.1, excitation_s=1.0).controller.options["excitation_s"] == 1.0
