@@ -21,6 +21,7 @@ from .model import Model
 from .robot import N_JOINTS, PUMA560, dh_chain, random_chain
 from .robot import functions as robot_functions
 from .sampling import Evaluator, sample_state
+from .verify_laws import law_identities
 
 NUMERIC_TOL = 1e-10
 FD_TOL = 1e-8
@@ -79,7 +80,7 @@ def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "syme
     rng = np.random.default_rng(seed)
     states = [sample_state(m, ev, rng) for _ in range(n_states)]
     out = []
-    for ident in identities(m):
+    for ident in identities(m) + law_identities(m):   # the paper's, then the laws'
         exp = _expected(ident)
         if ident.cleared is not None and ident.holds:
             ok = prove(ident, engine)
