@@ -228,7 +228,7 @@ static int estimator_rates(const double* x, const double* params, const double* 
     }
     g[j] = s;
   }
-  if (est == vsgen_camera_in_hand_EST_HISTORY) {
+  if (est == vsgen_camera_in_hand_EST_HISTORY && gh != 0.0) {
     for (j = 0; j < P; ++j) {
       double s = 0.0;
       for (l = 0; l < P; ++l) s += H[j * P + l] * th[l];

@@ -158,7 +158,7 @@ class ExcitedHistory(HistoryLaw):
     """The history estimator after a short excitation phase."""
     name = "dls_excite"
     title = "damped least squares, history estimator after an excitation phase"
-    defaults = {**HistoryLaw.defaults, "excitation_amplitude": 0.01, "excitation_s": 1.0}
+    defaults = {**HistoryLaw.defaults, "excitation_amplitude": 0.02, "excitation_s": 1.0}
 
 
 @register
