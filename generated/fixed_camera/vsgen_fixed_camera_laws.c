@@ -201,6 +201,44 @@ static int project_depths(const double* Gamma, const double* Zd, const double* z
   return count;
 }
 
+/* Gamma_dot = -2 (Wbar Gamma)'(Wbar Gamma) of (49), exactly symmetric; Y: NR x P scratch */
+static void gamma_dot(const double* Gamma, const double* Wbar, double* Y, double* Gd) {
+  int r, j, l;
+  memset(Y, 0, sizeof(double) * NR * P);     /* Y = Wbar Gamma, stored as Y'(P x NR) */
+  for (j = 0; j < P; ++j) {                    /* (Gamma symmetric: its column j is row j) */
+    const double* Gj = Gamma + j * P;
+    for (r = 0; r < NR; ++r) {
+      const double w = Wbar[j * NR + r];
+      if (w != 0.0) for (l = 0; l < P; ++l) Y[l * NR + r] += w * Gj[l];
+    }
+  }
+  for (l = 0; l < P; ++l) {                    /* Gamma_dot = -2 Y'Y, exactly symmetric */
+    const double* yl = Y + l * NR;
+    for (j = l; j < P; ++j) {
+      const double* yj = Y + j * NR;
+      double s = 0.0;
+      for (r = 0; r < NR; ++r) s += yl[r] * yj[r];
+      Gd[j * P + l] = -2.0 * s;
+      Gd[l * P + j] = -2.0 * s;
+    }
+  }
+}
+
+/* H_dot += Wm'Wm over the nonzeros of Wm (exactly symmetric) */
+static void record_rows(const double* Wm, double* Hd) {
+  int r, j, l;
+  for (r = 0; r < NR; ++r) {
+    for (j = 0; j < P; ++j) {
+      const double a = Wm[j * NR + r];
+      if (a == 0.0) continue;
+      for (l = 0; l < P; ++l) {
+        const double b = Wm[l * NR + r];
+        if (b != 0.0) Hd[l * P + j] += a * b;
+      }
+    }
+  }
+}
+
 /* The estimator's rates: theta_dot = Gamma g with g = alpha Wbar' p_tilde (+ W3' e for the
  * paper's law (44), - gamma_h H theta_hat for the history estimator), projected; Gamma_dot
  * = -2 (Wbar Gamma)' (Wbar Gamma) (49); H_dot = Wm' Wm while recording, Wm = Wbar at the
@@ -235,48 +273,20 @@ static int estimator_rates(const double* x, const double* params, const double* 
       g[j] -= gh * s;
     }
   }
-  memset(Y, 0, sizeof(double) * NR * P);     /* Y = Wbar Gamma, stored as Y'(P x NR) */
-  for (j = 0; j < P; ++j) {                    /* (Gamma symmetric: its column j is row j) */
-    const double* Gj = Gamma + j * P;
-    for (r = 0; r < NR; ++r) {
-      const double w = Wbar[j * NR + r];
-      if (w != 0.0) for (l = 0; l < P; ++l) Y[l * NR + r] += w * Gj[l];
-    }
-  }
   for (l = 0; l < P; ++l) {
     double s = 0.0;
     for (j = 0; j < P; ++j) s += Gamma[l * P + j] * g[j];
     td[l] = s;
   }
-  for (l = 0; l < P; ++l) {                    /* Gamma_dot = -2 Y'Y, exactly symmetric */
-    const double* yl = Y + l * NR;
-    for (j = l; j < P; ++j) {
-      const double* yj = Y + j * NR;
-      double s = 0.0;
-      for (r = 0; r < NR; ++r) s += yl[r] * yj[r];
-      Gd[j * P + l] = -2.0 * s;
-      Gd[l * P + j] = -2.0 * s;
-    }
-  }
+  gamma_dot(Gamma, Wbar, Y, Gd);
   n_proj = project_depths(Gamma, Zd, z_hat, params[LP_EPSILON], td, work + LW_GA);
   if ((int)params[LP_GAUGE] == vsgen_fixed_camera_GAUGE_NORM) {  /* theta_dot tangent to |theta_hat| */
     double a = 0.0, b = 0.0;
     for (j = 0; j < P; ++j) { a += th[j] * td[j]; b += th[j] * th[j]; }
     if (b > 0.0) for (j = 0; j < P; ++j) td[j] -= (a / b) * th[j];
   }
-  if (est == vsgen_fixed_camera_EST_HISTORY && (hs < 0.0 || x[LS_T] < hs)) {  /* recording */
-    double* Hd = dx + LS_H;
-    for (r = 0; r < NR; ++r) {
-      for (j = 0; j < P; ++j) {
-        const double a = Wm[j * NR + r];
-        if (a == 0.0) continue;
-        for (l = 0; l < P; ++l) {
-          const double b = Wm[l * NR + r];
-          if (b != 0.0) Hd[l * P + j] += a * b;
-        }
-      }
-    }
-  }
+  if (est == vsgen_fixed_camera_EST_HISTORY && (hs < 0.0 || x[LS_T] < hs))  /* recording */
+    record_rows(Wm, dx + LS_H);
   return n_proj;
 }
 
@@ -344,6 +354,28 @@ static int end_of_window(const double* params, double t0, double* x) {
   return 1;
 }
 
+/* The estimator's inputs at a stage (R_r, x_r, J_r already in work): W3 and Wbar at p_hat
+ * (21), (43); Wbar at the measured pixels for the history estimator; the depth regressor. */
+static int regressor_inputs(const double* params, const double* u, const double* p,
+                            const double* p_hat, double* work, long long* iwork) {
+  const double* arg[7];
+  double* res[6];
+  double* cw = work + LW_CASADI;
+  arg[0] = work + LW_R_R; arg[1] = work + LW_X_R; arg[2] = work + LW_J_R; arg[3] = u;
+  arg[4] = p; arg[5] = params + LP_P_D; arg[6] = p_hat;
+  res[0] = work + LW_W3; res[1] = work + LW_WBAR;
+  if (vsgen_fixed_camera_regressors(arg, res, iwork, cw, 0) != 0) return vsgen_fixed_camera_LAWS_ERR_REGRESSORS;
+  if ((int)params[LP_ESTIMATOR] == vsgen_fixed_camera_EST_HISTORY) {   /* Wbar at the measured pixels */
+    arg[6] = p;
+    res[0] = work + LW_W3M; res[1] = work + LW_WM;
+    if (vsgen_fixed_camera_regressors(arg, res, iwork, cw, 0) != 0) return vsgen_fixed_camera_LAWS_ERR_REGRESSORS;
+  }
+  arg[0] = work + LW_R_R; arg[1] = work + LW_X_R;
+  res[0] = work + LW_ZD;
+  if (vsgen_fixed_camera_depth_regressor(arg, res, iwork, cw, 0) != 0) return vsgen_fixed_camera_LAWS_ERR_REGRESSORS;
+  return 0;
+}
+
 int vsgen_fixed_camera_laws_rhs(const double* x, const double* params, double* dx, double* info,
                        double* work, long long* iwork) {
   const double* q = x + LS_Q;
@@ -395,18 +427,8 @@ int vsgen_fixed_camera_laws_rhs(const double* x, const double* params, double* d
   dx[LS_T] = 1.0;
   if (est == vsgen_fixed_camera_EST_FROZEN) return 0;
   for (r = 0; r < NR; ++r) pt[r] = p[r] - p_hat[r];
-  arg[0] = R_r; arg[1] = x_r; arg[2] = J_r; arg[3] = u; arg[4] = p; arg[5] = params + LP_P_D;
-  arg[6] = p_hat;
-  res[0] = work + LW_W3; res[1] = work + LW_WBAR;
-  if (vsgen_fixed_camera_regressors(arg, res, iwork, cw, 0) != 0) return vsgen_fixed_camera_LAWS_ERR_REGRESSORS;
-  if (est == vsgen_fixed_camera_EST_HISTORY) {           /* Wbar at the measured pixels */
-    arg[6] = p;
-    res[0] = work + LW_W3M; res[1] = work + LW_WM;
-    if (vsgen_fixed_camera_regressors(arg, res, iwork, cw, 0) != 0) return vsgen_fixed_camera_LAWS_ERR_REGRESSORS;
-  }
-  arg[0] = R_r; arg[1] = x_r;
-  res[0] = work + LW_ZD;
-  if (vsgen_fixed_camera_depth_regressor(arg, res, iwork, cw, 0) != 0) return vsgen_fixed_camera_LAWS_ERR_REGRESSORS;
+  status = regressor_inputs(params, u, p, p_hat, work, iwork);
+  if (status != 0) return status;
   info[LI_PROJECTIONS] = (double)estimator_rates(x, params, work + LW_W3, work + LW_WBAR,
                                                  work + LW_WM, work + LW_ZD, e, pt, z_hat, dx,
                                                  work);
