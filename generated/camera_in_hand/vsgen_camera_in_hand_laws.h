@@ -7,8 +7,10 @@
  * image Jacobian L(Theta_hat) J_r; the transpose law -k_T M' e while the RMS error exceeds
  * switch_px (> 0); the excitation motion while t < excitation_s; |u|_inf <= u_max (> 0).
  * Estimators: frozen; paper (44), (48)-(49); prediction (the prediction-error term of (44)
- * alone); history (prediction plus -gamma_h Gamma H theta_hat with H = int Wm'Wm dt over
- * t < history_s, or always when history_s < 0). Gauge norm keeps |theta_hat| constant. */
+ * alone); history (prediction plus -gamma_h Gamma H theta_hat, H = int Wm'Wm dt over
+ * t < history_s with Wm = Wbar at the measured pixels; at t = history_s theta_hat jumps to
+ * the null vector of S H S, S = diag(theta_scale); history_s < 0: record always, no jump).
+ * Gauge norm keeps |theta_hat| constant. */
 #ifndef VSGEN_CAMERA_IN_HAND_LAWS_H
 #define VSGEN_CAMERA_IN_HAND_LAWS_H
 
