@@ -68,6 +68,7 @@ class Controller(ABC):
     title: ClassVar[str]
     watch_v: ClassVar[bool] = False          # V = ½eᵀZe + ½Θ̃ᵀΓ⁻¹Θ̃ is a Lyapunov function
     guards_sign_in_run: ClassVar[bool] = False  # flip Θ̂ → −Θ̂ when every ẑ < 0 during the run
+    supports_sensing: ClassVar[bool] = True     # runs with a camera rate, latency and noise
 
     def __init__(self, scenario: Scenario, backend: Any, start: Start, dt: float) -> None:
         self.scenario, self.be, self.start, self.dt = scenario, backend, start, dt
@@ -117,4 +118,5 @@ class Controller(ABC):
         ctl = self.scenario.controller
         return {"k": ctl.k, "alpha": None, "alpha_rule": None, "epsilon": ctl.epsilon,
                 "u_max": ctl.u_max, "ibvs_gain": None, "gamma0": None, "gamma0_scale": None,
-                "gamma0_target": None, "stability_number_goal": self.goal_stability()}
+                "gamma0_target": None, "stability_number_goal": self.goal_stability(),
+                "law_options": None, "excitation": None}   # the laws of dls.py fill these

@@ -52,12 +52,14 @@ from __future__ import annotations
 import copy
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from dataclasses import field as dc_field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from vsgen.runtime.laws.options import validate as validate_law_fields
 from vsgen.runtime.model.camera import CONFIGURATIONS, mbar, project
 from vsgen.runtime.model.kinematics import DH, Chain, fkine
 from vsgen.runtime.scenario.arm import arm_record, read_arm
@@ -97,6 +99,16 @@ def _law(x: Any) -> str:
     return str(_choice(x, "controller.law", names()))
 
 
+def _check_law_senses(law: str, sensing: SensingSettings) -> None:
+    """A law that runs the ideal loop only refuses a camera rate, latency or noise."""
+    from vsgen.runtime.laws import get, names  # here: see __getattr__
+    if sensing.active and not get(law).supports_sensing:
+        able = [n for n in names() if get(n).supports_sensing]
+        raise ScenarioError("controller.law", f"{law!r} runs the ideal loop only (no camera rate, "
+                            "latency or noise yet): remove the [sensing] settings or use one of "
+                            f"{able}")
+
+
 def _u_max(x: Any) -> float | None:
     """A positive limit, or "none" (no limit). 0 is refused: it once meant "no limit"."""
     if isinstance(x, str) and x == UNLIMITED:
@@ -118,6 +130,7 @@ class ControllerSettings:
     u_max: float | None   # None: no limit ("none" in files)
     ibvs_gain: float
     sign_guard: bool
+    options: dict[str, Any] = dc_field(default_factory=dict)   # laws/options.py fields given
 
 
 @dataclass(frozen=True)
@@ -206,8 +219,9 @@ class Scenario:
             "q0": self.q0.tolist(),
             "q_d": None if self.q_d is None else self.q_d.tolist(),
             "p_d": self.p_d.tolist(),
-            "controller": {f.name: _resolved(getattr(self.controller, f.name))
-                           for f in fields(self.controller)},
+            "controller": {**{f.name: _resolved(getattr(self.controller, f.name))
+                              for f in fields(self.controller) if f.name != "options"},
+                           **self.controller.options},
             "integrator": {f.name: getattr(self.integrator, f.name)
                            for f in fields(self.integrator)},
             **({"sensing": self.sensing.to_input()} if self.sensing.active else {}),
@@ -219,8 +233,9 @@ def _resolved(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------- input form -> Scenario
-def read_controller(d: Mapping[str, Any]) -> ControllerSettings:
-    """The ``[controller]`` table, its defaults filled in, validated."""
+def read_controller(d: Mapping[str, Any], T: float) -> ControllerSettings:
+    """The ``[controller]`` table, its defaults filled in, validated (a law's own fields against
+    the horizon ``T``)."""
     c = {**_CONTROLLER_DEFAULTS, **_table(d, "controller", required=False)}
     f = "controller."
     sg = c["sign_guard"]
@@ -233,7 +248,8 @@ def read_controller(d: Mapping[str, Any]) -> ControllerSettings:
         gamma0=_num(c["gamma0"], f + "gamma0", ">0", ("group",)),
         gamma0_target=_num(c["gamma0_target"], f + "gamma0_target", ">0"),
         u_max=_u_max(c["u_max"]),
-        ibvs_gain=_num(c["ibvs_gain"], f + "ibvs_gain", ">0"), sign_guard=sg)
+        ibvs_gain=_num(c["ibvs_gain"], f + "ibvs_gain", ">0"), sign_guard=sg,
+        options=validate_law_fields(c, T))
 
 
 def read_integrator(d: Mapping[str, Any]) -> IntegratorSettings:
@@ -272,10 +288,12 @@ def from_input(d: Mapping[str, Any], check: bool = True,
     Ah, Rh, ph, Xh = read_estimate(d, A, R_c, p_c, X)
     q0 = read_joints(_table(d, "start").get("q0"), "start.q0", arm.n)
     q_d, p_d = read_goal(d, conf, arm, A, R_c, p_c, X)
-    ctl, integ = read_controller(d), read_integrator(d)
+    integ = read_integrator(d)
+    ctl = read_controller(d, integ.T)
     for table in ("sensing", "monitors"):
         _table(d, table, required=False)
     sensing = parse_sensing(d, arm.n, integ.dt, integ.T)
+    _check_law_senses(ctl.law, sensing)
     check_start_within_limits(q0, sensing)
     s = Scenario(name=d["name"], description=d.get("description", ""), configuration=conf,
                  arm=arm, robot_name=robot_name, A_bar=A, R_c=R_c, p_c=p_c, x_p=X, width=w,
