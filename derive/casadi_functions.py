@@ -103,16 +103,32 @@ def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
     """All CasADi functions of one configuration for an ``n_joints`` arm (J_r 6×n, u n; dense
     outputs), plus the sparse core."""
     sym = Inputs(m, n_joints)
-    n, p = m.n_points, m.p
     nu = ca.mtimes(sym.J_r, sym.u)
     zero_nu = ca.SX.zeros(NU)
-    theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
 
     def tr(nu_expr: ca.SX, theta: ca.SX | None = None) -> Translator:
         return Translator(sym.table(m, nu_expr, theta))
 
     f: dict[str, ca.Function] = {}
-    T = tr(zero_nu)
+    _add_geometry(f, m, sym, tr(zero_nu))
+    p_hat, z_hat, Zd = _add_prediction(f, m, sym, tr(zero_nu, sym.Theta))
+    W3, Wbar = _add_regressors(f, m, sym, tr(nu))
+    u_ctl = _add_control(f, m, sym, tr)
+    # the core of one controller step for the C kernel: sparse regressors at the computed u
+    zh_core = ca.substitute(z_hat, sym.Theta, sym.Theta_hat)
+    ph_core = ca.substitute(p_hat, sym.Theta, sym.Theta_hat)
+    W3_core = ca.substitute(W3, sym.u, u_ctl)
+    Wbar_core = ca.substitute(Wbar, sym.p_hat, ph_core)
+    f["core"] = ca.Function("core", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.p_d, sym.Theta_hat, sym.k],
+                            [u_ctl, ph_core, zh_core, W3_core, Wbar_core, Zd],
+                            ["R_r", "x_r", "J_r", "p", "p_d", "Theta_hat", "k"],
+                            ["u", "p_hat", "z_hat", "W3", "Wbar", "Zd"])
+    return f
+
+
+def _add_geometry(f: dict[str, ca.Function], m: Model, sym: Inputs, T: Translator) -> None:
+    """Θ from the camera and points, and the true pixels (29)–(30) of a pose."""
+    n, p = m.n_points, m.p
     f["theta"] = ca.Function("theta", [sym.A_bar, sym.R_c, sym.p_c, sym.x_p],
                              [ca.densify(T.matrix(m.param.theta(), p, 1))],
                              ["A_bar", "R_c", "p_c", "x_p"], ["Theta"])
@@ -123,7 +139,11 @@ def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
                               [ca.densify(pix), ca.densify(z)],
                               ["A_bar", "R_c", "p_c", "x_p", "R_r", "x_r"], ["p", "z"])
 
-    Tth = tr(zero_nu, sym.Theta)
+
+def _add_prediction(f: dict[str, ca.Function], m: Model, sym: Inputs,
+                    Tth: Translator) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """p̂, ẑ linear in Θ (the numerator and depth regressors N, Zd); returns p̂, ẑ, Zd."""
+    n, p = m.n_points, m.p
     N = Tth.matrix(m.param.N, 2 * n, p)
     Zd = Tth.matrix(m.param.Zd, n, p)
     n_hat = ca.mtimes(N, sym.Theta)
@@ -133,15 +153,27 @@ def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
                                ["R_r", "x_r", "Theta"], ["p_hat", "z_hat"])
     f["depth_regressor"] = ca.Function("depth_regressor", [sym.R_r, sym.x_r], [ca.densify(Zd)],
                                        ["R_r", "x_r"], ["Zd"])
+    return p_hat, z_hat, Zd
 
-    Tnu = tr(nu)
+
+def _add_regressors(f: dict[str, ca.Function], m: Model, sym: Inputs,
+                    Tnu: Translator) -> tuple[ca.SX, ca.SX]:
+    """W3 and W̄ at the motion ν = J_r u; returns both."""
+    n, p = m.n_points, m.p
     W3 = Tnu.matrix(m.W3, 2 * n, p)
     Wbar = Tnu.matrix(m.Wbar, 2 * n, p)
     f["regressors"] = ca.Function("regressors", [sym.R_r, sym.x_r, sym.J_r, sym.u, sym.p, sym.p_d, sym.p_hat],
                                   [ca.densify(W3), ca.densify(Wbar)],
                                   ["R_r", "x_r", "J_r", "u", "p", "p_d", "p_hat"], ["W3", "Wbar"])
+    return W3, Wbar
 
-    Pi_nu = tr(zero_nu, sym.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, NU)
+
+def _add_control(f: dict[str, ca.Function], m: Model, sym: Inputs,
+                 tr: Callable[..., Translator]) -> ca.SX:
+    """Π of (57), the paper's law u = −kΠ̂ᵀe and the image Jacobian L; returns u."""
+    n, p = m.n_points, m.p
+    theta_sym = se.DenseMatrix(p, 1, list(m.theta_hat))
+    Pi_nu = tr(ca.SX.zeros(NU), sym.Theta).matrix(m.Pi_nu_of(theta_sym), 2 * n, NU)
     Pi = ca.mtimes(Pi_nu, sym.J_r)
     f["Pi"] = ca.Function("Pi", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.p_d, sym.Theta], [ca.densify(Pi)],
                           ["R_r", "x_r", "J_r", "p", "p_d", "Theta"], ["Pi"])
@@ -153,17 +185,7 @@ def build(m: Model, n_joints: int = robot.N_JOINTS) -> dict[str, ca.Function]:
     L = interaction(m, sym, tr)
     f["interaction"] = ca.Function("interaction", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.Theta], [ca.densify(L)],
                                    ["R_r", "x_r", "J_r", "p", "Theta"], ["L"])
-
-    # the core of one controller step for the C kernel: sparse regressors at the computed u
-    zh_core = ca.substitute(z_hat, sym.Theta, sym.Theta_hat)
-    ph_core = ca.substitute(p_hat, sym.Theta, sym.Theta_hat)
-    W3_core = ca.substitute(W3, sym.u, u_ctl)
-    Wbar_core = ca.substitute(Wbar, sym.p_hat, ph_core)
-    f["core"] = ca.Function("core", [sym.R_r, sym.x_r, sym.J_r, sym.p, sym.p_d, sym.Theta_hat, sym.k],
-                            [u_ctl, ph_core, zh_core, W3_core, Wbar_core, Zd],
-                            ["R_r", "x_r", "J_r", "p", "p_d", "Theta_hat", "k"],
-                            ["u", "p_hat", "z_hat", "W3", "Wbar", "Zd"])
-    return f
+    return u_ctl
 
 
 def interaction(m: Model, sym: Inputs, tr: Callable[..., Translator]) -> ca.SX:

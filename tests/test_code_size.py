@@ -23,7 +23,6 @@ ALLOWED: dict[tuple[str, str | None], str] = {
     ("studies/report.py", None): "report is being split into data and rendering",
     ("studies/report_md.py", "theorem_section"): "being split with report",
     ("studies/sweep.py", "run_campaign"): "the sweep's execution is being restructured",
-    ("derive/casadi_functions.py", "build"): "being split with the emitter",
 }
 
 
