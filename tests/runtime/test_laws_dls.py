@@ -80,3 +80,13 @@ def test_the_numpy_loop_steps_the_dls_command_and_keeps_the_gauge():
     end, logs = loop.run(st, 1e-3, 3)
     assert logs["q"].shape == (3, 6) and np.isnan(logs["v_theta"]).all()
     assert np.linalg.norm(end.theta_hat) == pytest.approx(np.linalg.norm(st.theta_hat), rel=1e-9)
+
+
+@pytest.mark.parametrize("law", ["dls", "dls_excite", "hybrid"])
+def test_an_ideal_loop_law_with_a_camera_model_is_refused_when_read(law):
+    camera = sc.load("S1_CAMERA")
+    assert camera.sensing.active
+    with pytest.raises(ScenarioError) as err:
+        sc.with_overrides(camera, {"controller.law": law})
+    assert err.value.field == "controller.law" and "adaptive" in str(err.value)
+    assert sc.with_overrides(camera, {"controller.law": "adaptive"}).controller.law == "adaptive"
