@@ -12,8 +12,9 @@ Before the run (:meth:`HealthMonitor.pre_run`, events at t = 0)
     Lyapunov step needs α > max z).
   * ``predicted_depth_below_epsilon`` (some ẑ_i(0) < ε), ``sign_flip`` (sign-branch guard).
 
-Every sample (:meth:`HealthMonitor.sample`; the first three stop the run, checked in this
-order)
+Every sample (:meth:`HealthMonitor.check_rows` on a chunk of samples, numpy over the rows:
+:mod:`~vsgen.runtime.sim.row_checks`; :meth:`HealthMonitor.sample` for one; the first three stop
+the run, checked in this order)
   * ``diverged``: a non-finite state/output, RMS error > ``diverge_factor`` × its initial value
     (or × ``tol_px`` if that is larger), a pixel coordinate beyond ``pixel_limit`` in magnitude,
     or chatter, the signature of a gain above the discrete stability limit: the applied u
@@ -67,6 +68,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+
+from vsgen.runtime.sim.row_checks import Rows, check_rows
 
 __all__ = ["Thresholds", "HealthMonitor", "final_status", "STATUSES", "SUCCESS", "STOPPING",
            "STABILITY_LIMIT", "CONVERGED_PX", "OK_PX"]
@@ -212,118 +215,41 @@ class HealthMonitor:
                            f"< epsilon = {epsilon:g} m (the projection will act)", point=i + 1)
 
     # ------------------------------------------------------------ every sample
+    def check_rows(self, rows: Rows) -> tuple[int, str | None]:
+        """Check a chunk of samples in order (:func:`~vsgen.runtime.sim.row_checks.check_rows`):
+        (rows checked, "diverged" / "depth_lost" / "fov_exit" / "features_lost" or None)."""
+        return check_rows(self, rows)
+
     def sample(self, t: float, p: np.ndarray, z: np.ndarray, rms: float, u: np.ndarray,
                u_inf: float, V: float | None = None, finite: bool = True,
                proj_active: int = 0) -> str | None:
-        """Check one logged sample; returns "diverged" / "depth_lost" / "fov_exit" to stop.
-
-        Kept to a handful of numpy calls: it runs at every step of the integration.
-        """
-        th = self.th
-        if self.rms0 is None:
-            self.rms0 = rms
-        # divergence
-        if not (finite and math.isfinite(rms) and math.isfinite(u_inf)
-                and (V is None or math.isfinite(V))):
-            return self._stop(t, "diverged", "non-finite state or output")
-        if rms > th.diverge_factor * max(self.rms0, th.tol_px):
-            return self._stop(t, "diverged", f"RMS error {rms:.4g} px grew above "
-                              f"{th.diverge_factor:g} x its initial {self.rms0:.4g} px")
-        # chatter: u reversing direction from one step to the next (numerical instability)
-        up = self._u_prev
-        rev = up is not None and u_inf > th.stall_u and self._u_prev_inf > th.stall_u \
-            and float(u @ up) < 0.0
-        self._u_prev, self._u_prev_inf = u, u_inf
-        win = self._reversals
-        if len(win) == win.maxlen:
-            self._n_reversals -= win[0]
-        win.append(rev)
-        self._n_reversals += rev
-        if self.chatter and self._n_reversals >= th.chatter_reversals:
-            return self._stop(t, "diverged", f"numerical instability: the joint rates u reversed "
-                              f"direction in {self._n_reversals} of the last {len(win)} steps "
-                              "(chatter: the gain is too high for this step; see "
-                              "gain_above_stability_limit)")
-        # depth and field of view (pixels scaled so that the image is [0, 1]^2N)
-        ps = p * self._inv_hi
-        if ps.min() < 0.0 or ps.max() > 1.0:
-            pmax = float(np.max(np.abs(p)))
-            if pmax > th.pixel_limit:
-                return self._stop(t, "diverged", f"a pixel coordinate reached {pmax:.3g} "
-                                  f"(limit {th.pixel_limit:g})")
-            if float(z.min()) <= 0.0:
-                return self._depth_lost(t, z)
-            out = (ps < 0.0) | (ps > 1.0)
-            if self.fov_continue:
-                self._left(t, p, out)
-            else:
-                i = int(np.argmax(out)) // 2
-                return self._stop(t, "fov_exit", f"point {i + 1} left the {self.W:g}x{self.H:g} "
-                                  f"image at (u, v) = ({p[2 * i]:.1f}, {p[2 * i + 1]:.1f})",
-                                  point=i + 1)
-        elif self.fov_continue and self._outside.any():
-            self._outside[:] = False
-        if float(z.min()) <= 0.0:
-            return self._depth_lost(t, z)
-        # stall
-        if u_inf < th.stall_u and rms > th.tol_px:
-            if self._still_since is None:
-                self._still_since = t
-            elif not self.stalled and t - self._still_since > th.stall_time:
-                self.stalled = True
-                self.stall_time = t
-                self.event(t, "stalled", f"|u|inf = {u_inf:.3g} rad/s < {th.stall_u:g} for more "
-                           f"than {th.stall_time:g} s with RMS error {rms:.4g} px > "
-                           f"{th.tol_px:g} px (false equilibrium)")
-        else:
-            self._still_since = None
-        # V
-        if self.watch_v and V is not None:
-            Vp = self._V_prev
-            tol = (th.v_step_rel * abs(self._dV_prev) + th.v_ulps * np.finfo(float).eps * abs(Vp)
-                   if Vp is not None else 0.0)
-            if Vp is not None:      # the largest one-step rise, counted or not
-                self.v_max_increase = max(self.v_max_increase, V - Vp)
-            if Vp is not None and V - Vp > tol:
-                rel = (V - Vp) / abs(Vp) if Vp != 0 else math.inf
-                self.v_increases += 1
-                self.v_max_rel_increase = max(self.v_max_rel_increase, rel)
-                if self.v_first_increase is None:
-                    self.v_first_increase = t
-                self.event(t, "v_increase", f"V rose by {rel:.3g} (relative) in one step")
-            if Vp is not None:
-                self._dV_prev = V - Vp
-            self._V_prev = V
-        # projection
-        if proj_active > 0:
-            self.projection_steps += 1
-            if not self._proj_prev:
-                self.event(t, "projection", f"depth projection active on {proj_active} "
-                           "constraint(s)", constraints=int(proj_active))
-            self._proj_prev = True
-        else:
-            self._proj_prev = False
-        return None
-
-    def _left(self, t: float, p: np.ndarray, out: np.ndarray) -> None:
-        """on_fov_exit = "continue": an event for each point that has just left the image."""
-        now = out[0::2] | out[1::2]
-        for i in np.flatnonzero(now & ~self._outside):
-            self.event(t, "fov_exit", f"point {i + 1} left the {self.W:g}x{self.H:g} image at "
-                       f"(u, v) = ({p[2 * i]:.1f}, {p[2 * i + 1]:.1f}); it drops out of the "
-                       "control until it returns", point=int(i) + 1)
-        self._outside[:] = now
+        """Check one sample (a chunk of one row); returns the stopping status or None."""
+        rows = Rows(t=np.array([t], float), p=np.asarray(p, float)[None],
+                    z=np.asarray(z, float)[None], rms=np.array([rms], float),
+                    u=np.asarray(u, float)[None], uinf=np.array([u_inf], float),
+                    V=None if V is None else np.array([V], float),
+                    finite=np.array([finite]), proj_active=np.array([proj_active]))
+        return check_rows(self, rows)[1]
 
     def sensing(self, t: float, n_visible: int, limit_hits: int, q: np.ndarray) -> str | None:
         """The sensing model's checks of one sample: joint limits, features left."""
         if limit_hits:
             self.joint_limit_hits += limit_hits
-            self.event(t, "joint_limit", f"{limit_hits} joint(s) stopped at a position limit "
-                       f"(q = {np.array2string(np.asarray(q), precision=3)})")
+            self.event(t, "joint_limit", self.joint_limit_detail(limit_hits, q))
         if n_visible < self.th.min_features:
-            return self._stop(t, "features_lost", f"only {n_visible} feature(s) left in the "
-                              f"image (fewer than {self.th.min_features})")
+            return self.features_lost(t, n_visible)
         return None
+
+    @staticmethod
+    def joint_limit_detail(limit_hits: int, q: np.ndarray) -> str:
+        """The text of a ``joint_limit`` event."""
+        return (f"{limit_hits} joint(s) stopped at a position limit "
+                f"(q = {np.array2string(np.asarray(q), precision=3)})")
+
+    def features_lost(self, t: float, n_visible: int) -> str:
+        """Stop: fewer than ``min_features`` features in the image."""
+        return self._stop(t, "features_lost", f"only {n_visible} feature(s) left in the "
+                          f"image (fewer than {self.th.min_features})")
 
     def _depth_lost(self, t: float, z: np.ndarray) -> str:
         i = int(np.argmin(z))

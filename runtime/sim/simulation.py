@@ -48,9 +48,11 @@ from vsgen.runtime.laws.base import Controller, LoopFailure, Start
 from vsgen.runtime.scenario import Scenario, ScenarioError
 from vsgen.runtime.sim.features import check_rank, collinear_triples
 from vsgen.runtime.sim.gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
+from vsgen.runtime.sim.interrupts import sigint_held
 from vsgen.runtime.sim.metrics import rms_per_point
 from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
 from vsgen.runtime.sim.result import SimResult
+from vsgen.runtime.sim.row_checks import Rows
 from vsgen.runtime.sim.stats import RMS_TIMES, RunStats
 from vsgen.runtime.sim.trajlog import TRAJECTORY_KEYS, LogSize, TrajectoryLog, log_size
 from vsgen.runtime.sim.verdicts import VerdictThresholds, verdict_fields
@@ -252,31 +254,38 @@ class Simulation:
     def _check_rows(self, i: int, rows: dict[str, NDArray[Any]], upto: int, bar: Any,
                     stop_event: _StopEvent | None) -> tuple[int, str | None]:
         """Run the monitors on rows 0 .. upto-1: (rows checked, why it stopped or None)."""
+        interrupted = False
+        if stop_event is not None:          # asked before each sample, as the loop goes
+            for j in range(upto):
+                if stop_event.is_set():
+                    upto, interrupted = j, True
+                    break
         if upto == 0:
-            return 0, None
-        mon, dt, period = self.monitor, self.dt, self.monitor.period_steps
-        sample, isfinite, watch_v = mon.sample, math.isfinite, self.controller.watch_v
-        Q, P, Z, U, V = rows["q"], rows["p"], rows["z"], rows["u"], rows["V"]
-        R, UI, PA, TH = rows["rms"], rows["uinf"], rows["proj_active"], rows["theta_hat"]
+            return 0, "interrupted" if interrupted else None
+        mon, n = self.monitor, upto
+        Q = rows["q"][:n]
         NV, LH = rows.get("n_visible"), rows.get("limit_hits")
-        for j in range(upto):
-            if stop_event is not None and stop_event.is_set():
-                return j, "interrupted"
-            ii = i + j
-            t = ii * dt
-            q = Q[j]
-            stop = sample(t, P[j], Z[j], float(R[j]), U[j], float(UI[j]),
-                          float(V[j]) if watch_v else None, isfinite(float(q.sum())), int(PA[j]))
-            if stop is None and NV is not None:
-                stop = mon.sensing(t, int(NV[j]), int(LH[j]), q)
-            if stop is not None:
-                return j + 1, stop
-            if ii % period == 0:
-                self._periodic(t, q, P[j], TH[j], Z[j])
-                if bar is not None and ii:
-                    bar.update(ii - bar.n)
-                    bar.set_postfix_str(f"rms {float(R[j]):.3g} px", refresh=False)
-        return upto, None
+        checked, stop = mon.check_rows(Rows(
+            t=rows["t"][:n], p=rows["p"][:n], z=rows["z"][:n], rms=rows["rms"][:n],
+            u=rows["u"][:n], uinf=rows["uinf"][:n],
+            V=rows["V"][:n] if self.controller.watch_v else None,
+            finite=np.isfinite(Q.sum(axis=1)), proj_active=rows["proj_active"][:n],
+            n_visible=None if NV is None else NV[:n], limit_hits=None if LH is None else LH[:n],
+            q=Q))
+        ok = checked if stop is None else checked - 1   # rows that passed every check
+        period = mon.period_steps
+        first = (-i) % period
+        for j in range(first, ok, period):
+            self._periodic(float(rows["t"][j]), Q[j], rows["p"][j], rows["theta_hat"][j],
+                           rows["z"][j])
+        if bar is not None and ok > first:
+            j = first + (ok - 1 - first) // period * period
+            if i + j:
+                bar.update(i + j - bar.n)
+                bar.set_postfix_str(f"rms {float(rows['rms'][j]):.3g} px", refresh=False)
+        if stop is None and interrupted:
+            return checked, "interrupted"
+        return checked, stop
 
     def _drive(self, log: TrajectoryLog, stats: RunStats, bar: Any,
                stop_event: _StopEvent | None) -> tuple[Any, bool]:
@@ -286,7 +295,7 @@ class Simulation:
         ctl, mon, dt, n = self.controller, self.monitor, self.dt, self.n_steps
         loop = ctl.loop()
         state = ctl.initial_state(loop)
-        chunk = max(1, min(CHUNK_STEPS, mon.period_steps))
+        chunk = CHUNK_STEPS
         guard = ctl.guards_sign_in_run and self.scenario.controller.sign_guard
         i = 0
         with np.errstate(all="ignore"):
@@ -302,8 +311,9 @@ class Simulation:
                     flip = None
                 checked, why = self._check_rows(i, rows, count if flip is None else flip, bar,
                                                 stop_event)
-                log.store(i, rows, checked)
-                stats.add(i, rows, checked)
+                with sigint_held():         # the log and the figures stay in step
+                    log.store(i, rows, checked)
+                    stats.add(i, rows, checked)
                 if why is not None:
                     at = checked if why == "interrupted" else checked - 1
                     return self._replay(loop, state, at), why == "interrupted"

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsgen.runtime.model.camera import camera_frame
-from vsgen.runtime.model.kinematics import fkine
+from vsgen.runtime.model.kinematics import DH, Chain, chain_of, fkine
 
 __all__ = ["VerdictThresholds", "camera_poses", "verdict_fields", "progress_stalled",
            "retreat_index", "wrap_angle"]
@@ -68,11 +68,18 @@ def camera_poses(scenario: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.floa
     target = np.empty((len(q), 3))
     in_hand = s.configuration == "camera_in_hand"
     mean_pt = np.asarray(s.x_p, float).mean(axis=1)
+    arm = as_chain(s.dh)
     for j, qj in enumerate(q):
-        R_r, x_r = fkine(qj, s.dh)
+        R_r, x_r = fkine(qj, arm)
         R_cam[j], centre[j] = camera_frame(s.configuration, s.R_c, s.p_c, R_r, x_r)
         target[j] = mean_pt if in_hand else x_r + R_r @ mean_pt
     return R_cam, centre, target
+
+
+def as_chain(arm: DH | Chain) -> Chain:
+    """The chain form of an arm, built once for a loop of kinematics calls (converting a DH
+    table checks every transform, many times the cost of the kinematics themselves)."""
+    return chain_of(arm) if isinstance(arm, DH) else arm
 
 
 def mean_pt(scenario: Any) -> NDArray[np.float64]:

@@ -24,6 +24,7 @@ from vsgen.runtime.scenario import ScenarioError
 from vsgen.runtime.sim import monitors
 from vsgen.runtime.sim.monitors import HealthMonitor, Thresholds, final_status
 from vsgen.runtime.sim.simulation import (
+    CHUNK_STEPS,
     TRAJECTORY_KEYS,
     Simulation,
     auto_alpha,
@@ -411,17 +412,18 @@ def test_stop_event_interrupts_and_keeps_the_samples(backends):
 
 
 def _interrupt_at(monkeypatch, t_stop):
-    orig = HealthMonitor.sample
+    """Ctrl-C when the monitors get the first chunk of samples from ``t_stop`` on."""
+    orig = HealthMonitor.check_rows
 
-    def sample(self, t, *a, **k):
-        if t >= t_stop:
+    def check_rows(self, rows):
+        if rows.t[0] >= t_stop - 1e-12:
             raise KeyboardInterrupt
-        return orig(self, t, *a, **k)
-    monkeypatch.setattr(HealthMonitor, "sample", sample)
+        return orig(self, rows)
+    monkeypatch.setattr(HealthMonitor, "check_rows", check_rows)
 
 
 def test_ctrl_c_leaves_a_marked_partial_folder(tmp_path, monkeypatch):
-    _interrupt_at(monkeypatch, 0.05)
+    _interrupt_at(monkeypatch, CHUNK_STEPS * 1e-3)      # at the second chunk: one is logged
     out = tmp_path / "run"
     rc, stdout, err = run_cli(["S1", "--T", "0.2", "--out", str(out), "--quiet"])
     assert rc == 130 and "interrupted" in err
@@ -431,7 +433,7 @@ def test_ctrl_c_leaves_a_marked_partial_folder(tmp_path, monkeypatch):
     summary = json.loads((part / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     with np.load(part / "trajectory.npz") as z:
-        assert z["t"].size == 50 and z["t"][-1] == pytest.approx(0.049)
+        assert z["t"].size == CHUNK_STEPS and z["t"][-1] == pytest.approx((CHUNK_STEPS - 1) * 1e-3)
     assert (part / "scenario.json").is_file() and (part / "errors.png").is_file()
 
 
@@ -446,7 +448,7 @@ def test_ctrl_c_while_writing_marks_partial(tmp_path, monkeypatch):
 
 
 def test_uninterruptible_run_reraises(backends, monkeypatch):
-    _interrupt_at(monkeypatch, 0.01)
+    _interrupt_at(monkeypatch, 0.0)
     s = short("S1")
     with pytest.raises(KeyboardInterrupt):
         Simulation(s, backends(s.configuration)).run(interruptible=False)

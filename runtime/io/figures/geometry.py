@@ -30,6 +30,7 @@ from vsgen.runtime.io.figures.base import (
 )
 from vsgen.runtime.model.camera import camera_frame
 from vsgen.runtime.model.kinematics import fkine, fkine_all, jacob0
+from vsgen.runtime.sim.verdicts import as_chain
 
 __all__ = ["camera_velocity_figure", "camera_path_figure", "conditioning_figure",
            "camera_poses", "camera_twist", "GEOMETRY_SAMPLES", "CONDITION_SAMPLES"]
@@ -41,9 +42,10 @@ CONDITION_SAMPLES = 150
 def camera_poses(scenario: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Base→camera rotations (n, 3, 3) and camera centres in the base frame (n, 3)."""
     rots, centres = [], []
+    arm = as_chain(scenario.dh)
     for qk in q:
         R_cam, c = camera_frame(scenario.configuration, scenario.R_c, scenario.p_c,
-                                *fkine(qk, scenario.dh))
+                                *fkine(qk, arm))
         rots.append(R_cam)
         centres.append(c)
     return np.array(rots), np.array(centres)
@@ -56,9 +58,10 @@ def camera_twist(scenario: Any, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarra
     Fixed camera: the end effector's v and ω rotated by R_c (the camera itself is still)."""
     Rc, pc = np.asarray(scenario.R_c, float), np.asarray(scenario.p_c, float).reshape(3)
     vs, ws = [], []
+    arm = as_chain(scenario.dh)
     for qk, uk in zip(q, u, strict=False):
-        R_r, _ = fkine(qk, scenario.dh)
-        tw = jacob0(qk, scenario.dh) @ uk
+        R_r, _ = fkine(qk, arm)
+        tw = jacob0(qk, arm) @ uk
         v, w = tw[:3], tw[3:]
         if scenario.configuration == "camera_in_hand":
             R = Rc @ R_r.T
@@ -122,7 +125,8 @@ def camera_path_figure(d: Mapping[str, Any], info: Mapping[str, Any],
         path = camera_poses(scenario, q)[1]
         pts = [X]
     else:
-        ee = [fkine(qk, scenario.dh) for qk in q]
+        arm = as_chain(scenario.dh)
+        ee = [fkine(qk, arm) for qk in q]
         path = np.array([x for _, x in ee])
         pts = [ee[k][0] @ X + ee[k][1][:, None] for k in (0, -1)]
     fig = new_figure(7.6, 6.4)
@@ -171,9 +175,10 @@ def _conditions(d: Mapping[str, Any], scenario: Any, idx: np.ndarray) -> dict[st
     s = scenario
     theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
     out: dict[str, list[float]] = {"Pi_hat": [], "Pi": [], "J_r": []}
+    arm = as_chain(s.dh)
     for k in idx:
-        R_r, x_r = fkine(d["q"][k], s.dh)
-        J = jacob0(d["q"][k], s.dh)
+        R_r, x_r = fkine(d["q"][k], arm)
+        J = jacob0(d["q"][k], arm)
         p = d["p"][k]
         out["J_r"].append(_cond(J))
         out["Pi"].append(_cond(be.Pi(R_r, x_r, J, p, s.p_d, theta)))
