@@ -275,7 +275,22 @@ class HealthMonitor:
     def periodic(self, t: float, J_r: np.ndarray | None, Pi: np.ndarray | None,
                  what: str = "Pi_hat", z: np.ndarray | None = None) -> None:
         """σ_min checks of J_r and of Π̂ (or L̂), and true depths against α; call every
-        ``period_steps`` samples."""
+        ``period_steps`` samples. Raises LinAlgError on a non-finite matrix (after the checks
+        that could be made)."""
+        sJ = sPi = None
+        try:
+            if J_r is not None:
+                sJ = np.linalg.svd(J_r, compute_uv=False)
+            if Pi is not None:
+                sPi = np.linalg.svd(Pi, compute_uv=False)
+        except np.linalg.LinAlgError:
+            self.periodic_values(t, sJ, None, what, z)
+            raise
+        self.periodic_values(t, sJ, sPi, what, z)
+
+    def periodic_values(self, t: float, sv_J: np.ndarray | None, sv_Pi: np.ndarray | None,
+                        what: str = "Pi_hat", z: np.ndarray | None = None) -> None:
+        """:meth:`periodic` from the singular values (descending) of J_r and Π̂ (None: skip)."""
         th = self.th
         if z is not None and self.alpha is not None and not self._alpha_warned:
             zmax = float(np.max(z))
@@ -283,16 +298,16 @@ class HealthMonitor:
                 self._alpha_warned = True
                 self.event(t, "alpha_below_depth", f"true depth {zmax:.4g} m exceeds alpha = "
                            f"{self.alpha:.4g} (docs/errata-background.md#erratum-7)", point=int(np.argmax(z)) + 1)
-        if J_r is not None:
-            smin = float(np.linalg.svd(J_r, compute_uv=False)[-1])  # raises if not finite
+        if sv_J is not None:
+            smin = float(sv_J[-1])
             self.sigma_min_J = min(self.sigma_min_J, smin)
             low = smin < th.sigma_J
             if low and not self._J_low:
                 self.event(t, "J_r_near_singular", f"sigma_min(J_r) = {smin:.3g} < "
                            f"{th.sigma_J:g} (kinematic singularity)", value=smin)
             self._J_low = low
-        if Pi is not None:
-            s = np.linalg.svd(Pi, compute_uv=False)
+        if sv_Pi is not None:
+            s = sv_Pi
             rel = float(s[-1] / s[0]) if s[0] > 0 else 0.0
             self.sigma_rel_Pi = min(self.sigma_rel_Pi, rel)
             low = rel < th.sigma_Pi_rel

@@ -275,9 +275,7 @@ class Simulation:
         ok = checked if stop is None else checked - 1   # rows that passed every check
         period = mon.period_steps
         first = (-i) % period
-        for j in range(first, ok, period):
-            self._periodic(float(rows["t"][j]), Q[j], rows["p"][j], rows["theta_hat"][j],
-                           rows["z"][j])
+        self._periodic(rows, range(first, ok, period))
         if bar is not None and ok > first:
             j = first + (ok - 1 - first) // period * period
             if i + j:
@@ -340,17 +338,33 @@ class Simulation:
             state, _ = loop.step(state, self.dt, method=self.method)
         return state
 
-    def _periodic(self, t: float, q: NDArray[np.float64], p: NDArray[np.float64],
-                  theta_hat: NDArray[np.float64], z: NDArray[np.float64]) -> None:
-        """σ_min of J_r and of the law's matrix (Π̂ or L̂) and depths, every ``period_steps``."""
-        s, be = self.scenario, self.be
-        R_r, x_r = be.fkine(q, s.dh)
-        J = be.jacob0(q, s.dh)
-        M, what = self.controller.periodic_matrix(R_r, x_r, J, p, theta_hat)
+    def _periodic(self, rows: dict[str, NDArray[Any]], at: range) -> None:
+        """σ_min of J_r and of the law's matrix (Π̂ or L̂) and depths at rows ``at`` (every
+        ``period_steps``): the matrices row by row, their singular values in one call."""
+        if not at:
+            return
+        s, be, mon = self.scenario, self.be, self.monitor
+        Js, Ms, what = [], [], "Pi_hat"
+        for j in at:
+            R_r, x_r = be.fkine(rows["q"][j], s.dh)
+            J = be.jacob0(rows["q"][j], s.dh)
+            M, what = self.controller.periodic_matrix(R_r, x_r, J, rows["p"][j],
+                                                      rows["theta_hat"][j])
+            Js.append(J)
+            Ms.append(M)
+        t = rows["t"]
         try:
-            self.monitor.periodic(t, J, M, what, z)
-        except np.linalg.LinAlgError:  # non-finite entries: the sample check reports it
-            pass
+            sJ = np.linalg.svd(np.array(Js), compute_uv=False)
+            sM = np.linalg.svd(np.array(Ms), compute_uv=False)
+        except np.linalg.LinAlgError:     # a non-finite matrix: row by row, as far as possible
+            for j, J, M in zip(at, Js, Ms, strict=True):
+                try:
+                    mon.periodic(float(t[j]), J, M, what, rows["z"][j])
+                except np.linalg.LinAlgError:  # the sample check reports non-finite values
+                    pass
+            return
+        for k, j in enumerate(at):
+            mon.periodic_values(float(t[j]), sJ[k], sM[k], what, rows["z"][j])
 
     # ------------------------------------------------------------ summary
     def _summary(self, stats: RunStats, interrupted: bool, wall: float) -> dict[str, Any]:
