@@ -340,7 +340,8 @@ class RunFolder:
         return p
 
     def write_npz(self, name: str, **arrays: Any) -> Path:
-        """Write arrays to a compressed ``.npz`` (suffix added if missing); object arrays refused."""
+        """Write arrays to an uncompressed ``.npz`` (suffix added if missing: zlib took 25 times
+        as long as the writing to save 30 % of the size); object arrays refused."""
         if not name.endswith(".npz"):
             name += ".npz"
         p = self.path(name)
@@ -349,5 +350,5 @@ class RunFolder:
         if bad:
             raise OutputError(p, f"arrays {bad} have dtype object and would need pickle to load")
         with os_errors(p), atomic_target(p) as fh:
-            np.savez_compressed(fh, **data)
+            np.savez(fh, **data)
         return p

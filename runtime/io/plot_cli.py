@@ -7,13 +7,13 @@ A folder that is not a run folder: one line on stderr, exit 2.
 """
 from __future__ import annotations
 
-import sys
+import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-from vsgen.errors import OutputError, UsageError
-from vsgen.runtime.io.cli_args import Parser, asks_help
+from vsgen.errors import OutputError
+from vsgen.runtime.io.cli_args import Parser, guarded, streams
 
 __all__ = ["plot_main"]
 
@@ -31,31 +31,26 @@ def _parser() -> Parser:
 def plot_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
               stderr: TextIO | None = None) -> int:
     """``vsgen plot``; returns the exit code (0 written, 2 bad folder or usage)."""
-    out, err = stdout or sys.stdout, stderr or sys.stderr
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _parser()
-    if asks_help(argv):
-        out.write(parser.format_help())
-        return 0
-    try:
-        args = parser.parse_args(argv)
-        from vsgen.runtime.io.run_files import load_run  # noqa: PLC0415
-        result = load_run(args.folder)
-        target = Path(args.out) if args.out else Path(args.folder)
-        if target.exists() and not target.is_dir():
-            raise OutputError(target, "exists and is not a folder")
-        from vsgen.runtime.io.plots import run_info, write_figures  # noqa: PLC0415
-        traj, info = run_info(result)
-        try:
-            paths = write_figures(traj, info, target)
-        except OSError as e:
-            raise OutputError(target, f"cannot write the figures ({e.strerror or e})") from None
-    except UsageError as e:
-        err.write(f"vsgen plot: {e}\n")
-        return 2
-    except OutputError as e:
-        err.write(f"vsgen plot: {e}\n")
-        return 2
+    args_, out, err = streams(argv, stdout, stderr)
+    done, code = guarded(_parser(), args_, out, err, _redraw)
+    if done is None:
+        return code or 0
+    target, paths = done
     out.write(f"vsgen plot: wrote {len(paths)} figures to {target}: "
               + ", ".join(p.name for p in paths) + "\n")
     return 0
+
+
+def _redraw(args: argparse.Namespace) -> tuple[Path, list[Path]]:
+    """Read the run folder and write its figures: (where, the files)."""
+    from vsgen.runtime.io.run_files import load_run  # noqa: PLC0415
+    result = load_run(args.folder)
+    target = Path(args.out) if args.out else Path(args.folder)
+    if target.exists() and not target.is_dir():
+        raise OutputError(target, "exists and is not a folder")
+    from vsgen.runtime.io.plots import run_info, write_figures  # noqa: PLC0415
+    traj, info = run_info(result)
+    try:
+        return target, write_figures(traj, info, target)
+    except OSError as e:
+        raise OutputError(target, f"cannot write the figures ({e.strerror or e})") from None

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -120,38 +120,40 @@ def _scenario_of(info: Mapping[str, Any], out_dir: Path | None) -> Any:
 
 
 def build_figures(traj: Mapping[str, Any], info: Mapping[str, Any],
-                  scenario: Any = None) -> dict[str, Figure]:
-    """Every figure whose data is there, by file stem (see the module docstring).
+                  scenario: Any = None, names: Collection[str] = FIGURES) -> dict[str, Figure]:
+    """Every figure whose data is there, by file stem (see the module docstring); only those
+    in ``names``.
 
     ``info``: ``p_d`` (goal pixels), ``width``/``height`` (image size, for the image plane),
     ``events``, ``title``; ``scenario`` (or ``info["scenario"]``) adds the geometry figures.
     """
     d = unpack(traj, info)
     figs: dict[str, Figure] = {}
-    if d["p"] is not None and "width" in info and "height" in info:
+    if "image_plane" in names and d["p"] is not None and "width" in info and "height" in info:
         figs["image_plane"] = signals.image_plane(d, info, signals.image_figure().add_subplot()).figure
     for name, draw in _SIGNALS.items():
-        fig = draw(d, info)
+        fig = draw(d, info) if name in names else None
         if fig is not None:
             figs[name] = fig
     scenario = scenario if scenario is not None else info.get("scenario")
     if scenario is not None:
         for name, gdraw in _GEOMETRY.items():
-            fig = gdraw(d, info, scenario)
+            fig = gdraw(d, info, scenario) if name in names else None
             if fig is not None:
                 figs[name] = fig
     return figs
 
 
 def write_figures(traj: Mapping[str, np.ndarray], info: Mapping[str, Any],
-                  out_dir: os.PathLike[str] | str) -> list[Path]:
-    """Write the run's PNGs into ``out_dir`` (figures whose data is missing are skipped).
+                  out_dir: os.PathLike[str] | str, names: Collection[str] = FIGURES) -> list[Path]:
+    """Write the run's PNGs into ``out_dir`` (figures whose data is missing are skipped; only
+    those in ``names``).
 
     The geometry figures need the scenario: ``info["scenario"]``, or else ``scenario.json`` in
     ``out_dir`` (a run folder)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    figs = build_figures(traj, info, _scenario_of(info, out))
+    figs = build_figures(traj, info, _scenario_of(info, out), names)
     return [save(fig, out / f"{name}.png") for name, fig in figs.items()]
 
 

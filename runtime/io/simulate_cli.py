@@ -31,10 +31,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
-from vsgen.errors import BackendError, UsageError
 from vsgen.runtime import laws
 from vsgen.runtime import scenario as sc
-from vsgen.runtime.io.cli_args import ArgumentError, Parser, asks_help
+from vsgen.runtime.io.cli_args import ArgumentError, Parser, guarded, streams
 from vsgen.runtime.io.output import OutputError, RunFolder, default_out_dir
 from vsgen.runtime.io.signals import sigterm_stops
 from vsgen.runtime.scenario import METHODS, Scenario, ScenarioError
@@ -195,42 +194,24 @@ def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[st
                   "status": result.status}
     rf.write_json("scenario.json", d)
     if figures and result.trajectory["t"].size:
-        from vsgen.runtime.io.plots import write_figures  # noqa: PLC0415 (matplotlib only when drawing)
-        s = result.scenario
-        traj = dict(result.trajectory)
-        if not any(math.isfinite(v) for v in traj["V"].tolist()):
-            traj.pop("V")
-        info = {"p_d": s.p_d, "width": s.width, "height": s.height, "events": result.events,
-                "title": f"{s.name} {result.law}", "scenario": s}
-        try:
-            write_figures(traj, info, rf.partial_path)
-        except Exception as e:  # noqa: BLE001 (a plotting failure must not lose the run)
-            problems.append(f"figures failed: {type(e).__name__}: {e}")
+        from vsgen.runtime.io.figure_jobs import draw  # noqa: PLC0415 (matplotlib only when drawing)
+        from vsgen.runtime.io.plots import run_info  # noqa: PLC0415
+        problems += draw(*run_info(result), rf.partial_path)
     return problems
 
 
 def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
                   stderr: TextIO | None = None) -> int:
     """``vsgen simulate``; returns the exit code (see the module docstring)."""
-    out, err = stdout or sys.stdout, stderr or sys.stderr
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _parser()
-    if asks_help(argv):
-        out.write(parser.format_help())
-        return 0
-    try:
-        args = parser.parse_args(argv)
-        rf, sim = _prepare(args)
-    except ArgumentError as e:
-        err.write(f"{parser.format_usage()}vsgen simulate: {e}\n")
-        return 2
-    except (ScenarioError, OutputError, UsageError) as e:
-        err.write(f"vsgen simulate: {e}\n")
-        return 2
-    except BackendError as e:
-        err.write(f"vsgen simulate: backend {args.backend!r}: {e}\n")
-        return e.exit_code
+    argv, out, err = streams(argv, stdout, stderr)
+    ready, code = guarded(_parser(), argv, out, err, _prepare, backend_of=lambda a: a.backend)
+    if ready is None:
+        return code or 0
+    args, rf, sim = ready
     progress = not args.quiet and bool(getattr(sys.stderr, "isatty", lambda: False)())
+    if not args.no_figures:
+        from vsgen.runtime.io.figure_jobs import preload  # noqa: PLC0415
+        preload()           # matplotlib is imported while the run goes on
     with sigterm_stops() as term:
         try:
             result, problems = _run_into(rf, sim, progress, term, figures=not args.no_figures)
@@ -258,7 +239,7 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     return 1 if problems else 0
 
 
-def _prepare(args: argparse.Namespace) -> tuple[RunFolder, Simulation]:
+def _prepare(args: argparse.Namespace) -> tuple[argparse.Namespace, RunFolder, Simulation]:
     """Everything checked before a run: scenario, overrides, output folder, backend, and that
     the log fits memory and disk (nothing is created yet)."""
     overrides = parse_set(args.set)
@@ -280,7 +261,7 @@ def _prepare(args: argparse.Namespace) -> tuple[RunFolder, Simulation]:
     sim = Simulation(scen, backend, log_every=args.log_every)
     check_fits(sim.log_size(), sim.n_steps, sim.log_every, scen.n_points, sim.theta.size,
                folder.parent)
-    return rf, sim
+    return args, rf, sim
 
 
 def _run_into(rf: RunFolder, sim: Simulation, progress: bool, term: Any,

@@ -102,7 +102,7 @@ def test_crash_while_writing_a_file_leaves_no_torn_file(tmp_path: Path,
     with pytest.raises(KeyboardInterrupt):
         with RunFolder(tmp_path / "o") as rf:
             rf.write_text("ok.txt", "complete")
-            monkeypatch.setattr(output.np, "savez_compressed", torn)
+            monkeypatch.setattr(output.np, "savez", torn)
             rf.write_npz("traj.npz", t=np.zeros(3))
     part = tmp_path / "o.partial"
     assert sorted(p.name for p in part.iterdir()) == [PARTIAL_MARKER, "ok.txt"]

@@ -121,7 +121,7 @@ def test_permission_denied(tmp_path, monkeypatch):
 def test_disk_full_while_writing_keeps_a_marked_partial_folder(tmp_path, monkeypatch):
     def full(*a, **k):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-    monkeypatch.setattr(output.np, "savez_compressed", full)
+    monkeypatch.setattr(output.np, "savez", full)
     out = tmp_path / "run"
     rc, _, err = run_cli(["S1", *QUICK, "--out", str(out)])
     line = one_line(err)
