@@ -12,13 +12,7 @@ See :mod:`vsgen.api` for the functions and ``docs/python-api.md``.
 """
 from __future__ import annotations
 
-from importlib import metadata as _metadata
 from typing import Any
-
-try:
-    __version__ = _metadata.version("vsgen")
-except _metadata.PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
 
 __all__ = ["__version__", "simulate", "load_scenario", "scenarios", "new_scenario",
            "scenario_from", "load_run", "figures", "SimResult", "Scenario", "VsgenError",
@@ -28,8 +22,19 @@ _API = {"simulate", "load_scenario", "scenarios", "new_scenario", "scenario_from
 _ERRORS = {"VsgenError", "FieldError"}
 
 
+def _version() -> str:
+    from importlib import metadata  # noqa: PLC0415 (reading the installed metadata takes a while)
+    try:
+        return metadata.version("vsgen")
+    except metadata.PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
+
+
 def __getattr__(name: str) -> Any:
-    """The API names, imported on first use (PEP 562)."""
+    """The API names and ``__version__``, made on first use (PEP 562)."""
+    if name == "__version__":
+        globals()["__version__"] = v = _version()
+        return v
     if name in _API:
         from vsgen import api
         return getattr(api, name)

@@ -185,12 +185,8 @@ def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[st
     rf.write_json("summary.json", result.summary)
     d = result.scenario.to_dict()
     d["controller"]["law"] = result.law
-    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
-    try:
-        ver = version("vsgen")
-    except PackageNotFoundError:
-        ver = "unknown"
-    d[RUN_KEY] = {"backend": result.backend, "controller": result.law, "vsgen": ver,
+    from vsgen import __version__  # noqa: PLC0415 (read once, from the installed metadata)
+    d[RUN_KEY] = {"backend": result.backend, "controller": result.law, "vsgen": __version__,
                   "status": result.status}
     rf.write_json("scenario.json", d)
     if figures and result.trajectory["t"].size:

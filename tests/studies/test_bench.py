@@ -19,6 +19,7 @@ REQUIRED = [
     "c_step_us", "c_step_ctypes_us", "c_core_us", "ctypes_overhead_us",
     "casadi_step_us", "numpy_step_us", "casadi_over_c", "numpy_over_c",
     "sim_c_s", "sim_casadi_s", "sim_numpy_s", "sim_casadi_over_c", "sim_numpy_over_c",
+    "simulate_cli_s", "simulate_cli_no_figures_s", "simulate_cli_import_s",
 ]
 MACHINE = ["platform", "cpu", "cores", "python", "numpy", "casadi", "compiler", "flags_default",
            "flags_O2"]
@@ -76,12 +77,34 @@ def test_table_without_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert "machine" in text and "cpu" in text and "settings" in text
 
 
+def test_the_long_campaign_is_a_measured_optional_section() -> None:
+    assert "sweep_200" in bench.SECTIONS and "sweep_200" not in bench.DEFAULT_SECTIONS
+    d = bench.run(quick=True, only=["sweep_200"])
+    assert _positive_finite(d.get("sweep_quick_s")), d["notes"]
+    assert "sweep_200_s" not in d                   # a quick campaign is not the 200-run figure
+    prof = d["extra"]["sweep_quick_s_profile"]
+    assert prof["workers"] >= 1 and 0 < prof["run_median_s"] <= prof["run_max_s"]
+
+
+def test_targets_are_the_documented_ones(quick) -> None:
+    _proc, d, _out = quick
+    assert bench.TARGETS["sim_c_s"] == ("<=", 0.3) and bench.TARGETS["sweep_200_s"] == ("<=", 60.0)
+    for key in ("sim_c_s", "simulate_cli_s", "compile_s", "verify_s"):
+        t = d["targets"][key]
+        assert t["value"] == d[key] and t["met"] == (d[key] <= t["limit"])
+    parts = d["extra"]["simulate_cli_breakdown_s"]
+    assert parts["figures"] == pytest.approx(d["simulate_cli_s"] - d["simulate_cli_no_figures_s"])
+
+
 def test_bad_arguments() -> None:
     with pytest.raises(SystemExit) as exc:
         bench.bench_main(["--only", "derive,bogus"])
     assert exc.value.code == 2
     with pytest.raises(SystemExit) as exc:
         bench.bench_main(["--repeat", "0"])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        bench.bench_main(["--all", "--only", "sim"])
     assert exc.value.code == 2
 
 
