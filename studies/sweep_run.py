@@ -32,6 +32,7 @@ SUCCESS = ("converged", "ok")
 RESULT_COLUMNS = ("status", "t_1px", "t_05px", "rms_final", "pred_rms_final", "max_abs_u",
                   "n_events", "events", "wall_s", "error")
 _local = threading.local()
+SUMMARY_ONLY = 1 << 40     # log_every of a run whose trajectory is not kept
 
 
 _malloc_tuned = False
@@ -102,7 +103,10 @@ def run_one(row: Mapping[str, Any]) -> dict[str, Any]:
     try:
         s = sc.with_overrides(row["scenario"], row["values"])
         be = _backend(s.configuration, str(row.get("backend", "c")))
-        res = _sim.simulate(s, backend=be, progress=False, interruptible=False)
+        # only the summary is kept: log the first and last samples (the summary's figures see
+        # every sample whatever is logged), not a 12 MB trajectory per run
+        res = _sim.simulate(s, backend=be, progress=False, interruptible=False,
+                            log_every=SUMMARY_ONLY)
         summ = res.summary
         events = list(summ.get("events") or [])
         out.update(status=str(summ["status"]), t_1px=_num(summ.get("t_1px")),

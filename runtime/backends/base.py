@@ -29,13 +29,21 @@ Array = NDArray[np.float64]
 Fn = Callable[..., tuple[Array, ...]]
 
 
+_last_arm: tuple[Arm, tuple[Array, Array, Array]] | None = None
+
+
 def chain_inputs(arm: Arm, n_joints: int) -> tuple[Array, Array, Array]:
     """The generated kinematics' inputs of an arm: pre and post (16n, column-major 4×4 blocks)
     and the joint offsets; BackendError if the arm has not ``n_joints`` joints."""
     if not isinstance(arm, (DH, Chain)):
         raise BackendError(f"the arm must be a DH table or a Chain "
                            f"(vsgen.runtime.model.kinematics), got {type(arm).__name__}")
-    pre, post, offset = _flat_chain(arm)
+    last = _last_arm
+    if last is not None and last[0] is arm:     # the same (immutable) arm as the last call:
+        pre, post, offset = last[1]              # no hashing of its tables by value
+    else:
+        pre, post, offset = _flat_chain(arm)
+        globals()["_last_arm"] = (arm, (pre, post, offset))
     if offset.size != n_joints:
         raise BackendError(f"the arm has {offset.size} joints, the generated code is for {n_joints} "
                            f"(derive it with `vsgen derive --joints {offset.size}`)")
