@@ -144,7 +144,7 @@ def cli(b: Bench) -> None:
     T = ["--T", "1"] if b.quick else []
     kinds = {"simulate_cli_s": [], "simulate_cli_no_figures_s": ["--no-figures"]}
     walls: dict[str, list[float]] = {k: [] for k in [*kinds, "simulate_cli_import_s"]}
-    run_s: list[float] = []
+    run_s: dict[str, list[float]] = {k: [] for k in kinds}
     with tempfile.TemporaryDirectory(prefix="vsgen-bench-cli-", dir=b.tmp) as d:
         root = Path(d)
         _command(["-m", "vsgen.cli", "simulate", SCENARIO, *T, "--quiet", "--no-figures",
@@ -159,8 +159,7 @@ def cli(b: Bench) -> None:
                     b.notes.append(f"{key}: exit {proc.returncode}: {proc.stderr.strip()[-300:]}")
                     return
                 walls[key].append(wall)
-                if key == "simulate_cli_s":
-                    run_s.append(json.loads((out / "summary.json").read_text())["wall_s"])
+                run_s[key].append(json.loads((out / "summary.json").read_text())["wall_s"])
                 shutil.rmtree(out, ignore_errors=True)
             walls["simulate_cli_import_s"].append(_command(
                 ["-c", "import vsgen.cli, vsgen.runtime.io.simulate_cli"], root)[0])
@@ -170,12 +169,22 @@ def cli(b: Bench) -> None:
              f"{what} --no-figures")
     b.record("simulate_cli_import_s", walls["simulate_cli_import_s"],
              "python start + import of the command (no run)")
-    med = sorted(run_s)[len(run_s) // 2]
-    b.extra["simulate_cli_breakdown_s"] = {
-        "start_and_import": b.median("simulate_cli_import_s"), "run (summary wall_s)": med,
-        "figures": b.median("simulate_cli_s") - b.median("simulate_cli_no_figures_s"),
-        "rest (backend load, checks, files)": b.median("simulate_cli_no_figures_s")
-        - b.median("simulate_cli_import_s") - med}
+    b.extra["simulate_cli_breakdown_s"] = _cli_breakdown(b, run_s)
+
+
+def _median(xs: list[float]) -> float:
+    return sorted(xs)[len(xs) // 2]
+
+
+def _cli_breakdown(b: Bench, run_s: dict[str, list[float]]) -> dict[str, float]:
+    """Where the command's time goes: start and imports, the run (summary wall_s, without
+    figures), the rest of a run without figures, and what drawing the figures adds (the run
+    itself slows while matplotlib is imported beside it: ``run_with_figures``)."""
+    full, bare = b.median("simulate_cli_s") or 0.0, b.median("simulate_cli_no_figures_s") or 0.0
+    start, run = b.median("simulate_cli_import_s") or 0.0, _median(run_s["simulate_cli_no_figures_s"])
+    return {"start_and_import": start, "run": run, "rest (backend load, checks, files)":
+            bare - start - run, "figures": full - bare,
+            "run_with_figures": _median(run_s["simulate_cli_s"])}
 
 
 def _campaign(b: Bench, runs: int, T: list[str], root: Path) -> tuple[float, dict[str, Any],

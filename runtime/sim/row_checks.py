@@ -193,7 +193,7 @@ def _lyapunov(mon: HealthMonitor, r: Rows, m: int, ev: list[Event]) -> None:
         mon.v_max_increase = max(mon.v_max_increase, float(d.max()))
         counted = np.flatnonzero(d > tol)
         if counted.size:
-            with np.errstate(divide="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore"):
                 rel = np.where(prev[counted] != 0, d[counted] / np.abs(prev[counted]), math.inf)
             mon.v_increases += int(counted.size)
             mon.v_max_rel_increase = max(mon.v_max_rel_increase, float(rel.max()))
