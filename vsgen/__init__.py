@@ -23,7 +23,7 @@ _ERRORS = {"VsgenError", "FieldError"}
 
 
 def _version() -> str:
-    from importlib import metadata  # noqa: PLC0415 (reading the installed metadata takes a while)
+    from importlib import metadata
     try:
         return metadata.version("vsgen")
     except metadata.PackageNotFoundError:  # a source tree that was never installed

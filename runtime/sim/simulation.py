@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from vsgen.runtime import laws
 from vsgen.runtime import scenario as sc
-from vsgen.runtime.laws.base import Controller, LoopFailure, Start
+from vsgen.runtime.laws.base import Controller, LoopFailure
 from vsgen.runtime.scenario import Scenario, ScenarioError
 from vsgen.runtime.sim.features import check_rank, collinear_triples
 from vsgen.runtime.sim.gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
@@ -53,6 +53,7 @@ from vsgen.runtime.sim.metrics import rms_per_point
 from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
 from vsgen.runtime.sim.result import SimResult
 from vsgen.runtime.sim.row_checks import Rows
+from vsgen.runtime.sim.start import BACKENDS, load_backend_for, plant_start
 from vsgen.runtime.sim.stats import RMS_TIMES, RunStats
 from vsgen.runtime.sim.trajlog import TRAJECTORY_KEYS, LogSize, TrajectoryLog, log_size
 from vsgen.runtime.sim.verdicts import VerdictThresholds, verdict_fields
@@ -64,59 +65,11 @@ SENSING_ROW_KEYS = ("p_meas", "n_visible", "limit_hits")   # rows of the camera-
 __all__ = ["simulate", "Simulation", "SimResult", "BACKENDS", "RMS_TIMES", "group_gamma0",
            "auto_alpha", "saturate", "rms_per_point", "TRAJECTORY_KEYS"]
 
-BACKENDS = ("c", "casadi", "numpy")
 CHUNK_STEPS = 100      # steps per loop call (the C route logs them in C)
 
 
 class _StopEvent(Protocol):
     def is_set(self) -> bool: ...
-
-
-def _load_backend(s: Scenario, backend: Any) -> Any:
-    if isinstance(backend, str):
-        if backend not in BACKENDS:
-            raise ScenarioError("backend", f"must be one of {', '.join(map(repr, BACKENDS))}, "
-                                           f"got {backend!r}")
-        from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (lazy: compiled on demand)
-        be = load_backend(s.configuration, backend=backend, n_points=s.n_points,
-                          n_joints=len(s.q0))
-    else:
-        be = backend
-    if getattr(be, "configuration", s.configuration) != s.configuration:
-        raise ScenarioError("configuration", f"backend is for {be.configuration!r}, the "
-                                             f"scenario is {s.configuration!r}")
-    if int(be.n_points) != s.n_points:
-        raise ScenarioError("points.x_p", f"the generated code is for {be.n_points} points, "
-                                          f"the scenario has {s.n_points}")
-    return be
-
-
-def _start(s: Scenario, be: Any, mon: HealthMonitor) -> tuple[Start, bool]:
-    """The plant at t = 0, Θ and Θ̂(0) after the sign-branch guard; True if Θ̂(0) was flipped."""
-    theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), dtype=float)
-    th0 = np.asarray(be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, s.x_p_hat), dtype=float)
-    R_r, x_r = be.fkine(s.q0, s.dh)
-    J = be.jacob0(s.q0, s.dh)
-    p0, z0 = be.pixels(s.A_bar, s.R_c, s.p_c, s.x_p, R_r, x_r)
-    for name, field, value in (("Θ", "camera", theta), ("Θ̂(0)", "estimate", th0)):
-        if not np.all(np.isfinite(value)):
-            raise ScenarioError(field, f"the parameter vector {name} is not finite (an entry "
-                                       "overflows): the values are out of any usable range")
-    _, zh0 = be.predict(R_r, x_r, th0)
-    flipped = False
-    if s.controller.sign_guard and np.all(zh0 < 0):
-        th0 = -th0
-        _, zh0 = be.predict(R_r, x_r, th0)
-        flipped = True
-        mon.sign_flip(0.0, "all predicted depths negative at t = 0: Θ̂(0) → −Θ̂(0) "
-                           "(sign-branch guard)")
-    elif np.all(zh0 < 0):
-        mon.event(0.0, "wrong_sign_branch", "all predicted depths are negative at t = 0 and "
-                  "sign_guard is off: expect divergence")
-    start = Start(R_r=R_r, x_r=x_r, J=np.asarray(J, float), p0=np.asarray(p0, float),
-                  z0=np.asarray(z0, float), theta=theta, theta_hat0=th0,
-                  z_hat0=np.asarray(zh0, float))
-    return start, flipped
 
 
 class Simulation:
@@ -137,7 +90,7 @@ class Simulation:
                                 f"{', '.join(map(repr, laws.names()))}, got {law!r}")
         if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
             raise ScenarioError("log_every", f"must be a positive integer, got {log_every!r}")
-        be = _load_backend(s, backend)
+        be = load_backend_for(s, backend)
         self.scenario, self.law, self.be, self.log_every = s, law, be, log_every
         self.backend_name = str(getattr(be, "name", backend))
         self.dt, self.method = float(s.integrator.dt), s.integrator.method
@@ -150,7 +103,7 @@ class Simulation:
                                            watch_v=cls.watch_v,
                                            fov_continue=s.sensing.on_fov_exit == "continue",
                                            chatter=not s.sensing.noisy)
-        self.start, self.sign_flipped_at_start = _start(s, be, mon)
+        self.start, self.sign_flipped_at_start = plant_start(s, be, mon)
         st = self.start
         check_rank(s, be, st.R_r, st.x_r, st.J, st.p0, st.theta)
         for tri in collinear_triples(s.x_p):
