@@ -58,7 +58,7 @@ class Evaluator:
         key = id(exprs)
         if key not in self._cache:
             flat = list(exprs) if not isinstance(exprs, se.DenseMatrix) else list(exprs)
-            self._cache[key] = (exprs, se.Lambdify(self.symbols, flat, real=True))
+            self._cache[key] = (exprs, se.Lambdify(self.symbols, flat, real=True, cse=True))
         f = self._cache[key][1]
         return np.asarray(f(state["vector"]), dtype=float).ravel()
 
