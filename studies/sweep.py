@@ -35,10 +35,11 @@ from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
 from vsgen.runtime.scenario import ScenarioError
 from vsgen.studies.sweep_exec import check_scheduler, open_runner
 from vsgen.studies.sweep_figures import statistics, write_figures
-from vsgen.studies.sweep_run import Journal, have_parquet, run_one, write_tables
+from vsgen.studies.sweep_run import SUCCESS, Journal, have_parquet, run_one, write_tables
 from vsgen.studies.sweep_spec import Campaign, SweepError, build_campaign, load_sweep_file
 
-__all__ = ["sweep_main", "run_campaign", "CampaignResult", "check_folder", "CONNECT_TIMEOUT"]
+__all__ = ["sweep_main", "run_campaign", "CampaignResult", "check_folder", "CONNECT_TIMEOUT",
+           "Plan", "run_plan", "read_folder", "write_json"]
 
 CONNECT_TIMEOUT = 5.0
 SPEC_FILE, JOURNAL_FILE, SUMMARY_FILE, LOCK_FILE = ("campaign.json", "results.jsonl",
@@ -62,9 +63,13 @@ class CampaignResult:
 
 
 # ---------------------------------------------------------------- the folder
-def check_folder(out: Path, campaign: Campaign) -> dict[int, dict[str, Any]]:
-    """Finished records of ``out`` for this campaign (empty if new); refuses a foreign folder.
+def read_folder(out: Path, spec: dict[str, Any], differs: Callable[[dict[str, Any],
+                dict[str, Any]], list[str]], what: str = "sweep",
+                hint: str = "the same scenario, seed, distributions, backend and T"
+                ) -> dict[int, dict[str, Any]]:
+    """Finished records of ``out`` (empty if new); refuses a foreign folder or another campaign.
 
+    ``differs(old_spec, new_spec)`` names the spec keys that make them different campaigns.
     Read only: nothing is created or changed here except cutting a torn last journal line.
     """
     if out.exists() and not out.is_dir():
@@ -79,47 +84,151 @@ def check_folder(out: Path, campaign: Campaign) -> dict[int, dict[str, Any]]:
         old = json.loads(spec_path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
         raise SweepError("--out", f"{spec_path} cannot be read ({e})") from None
-    new = json.loads(json.dumps(to_jsonable(campaign.spec())))
-    diff = sorted(k for k in set(old) | set(new) if k != "runs" and old.get(k) != new.get(k))
+    diff = differs(old, json.loads(json.dumps(to_jsonable(spec))))
     if diff:
         raise SweepError("--out", f"{out} holds a different campaign (it differs in: "
                                   f"{', '.join(diff)}); refusing to mix them: use a new --out "
-                                  "or the same scenario, seed, distributions, backend and T")
+                                  f"or {hint}")
     journal = Journal(out / JOURNAL_FILE)
     done = journal.read()
+    if journal.torn:
+        print(f"vsgen {what}: ignored a torn last line in {out / JOURNAL_FILE}", file=sys.stderr)
+    if journal.bad_lines:
+        print(f"vsgen {what}: ignored {journal.bad_lines} unreadable line(s) in "
+              f"{out / JOURNAL_FILE}; those runs are done again", file=sys.stderr)
+    return done
+
+
+def _sweep_differs(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    return sorted(k for k in set(old) | set(new) if k != "runs" and old.get(k) != new.get(k))
+
+
+def check_folder(out: Path, campaign: Campaign) -> dict[int, dict[str, Any]]:
+    """Finished records of ``out`` for this campaign (empty if new); refuses a foreign folder."""
+    done = read_folder(out, campaign.spec(), _sweep_differs)
     for i, rec in done.items():
         if i < len(campaign.rows):
             want = campaign.rows[i]
             if rec.get("seed") != want["seed"] or rec.get("values") != want["values"]:
                 raise SweepError("--out", f"{out / JOURNAL_FILE}: run {i} does not match the "
                                           "campaign (seed or values differ); refusing to resume")
-    if journal.torn:
-        print(f"vsgen sweep: ignored a torn last line in {out / JOURNAL_FILE}", file=sys.stderr)
-    if journal.bad_lines:
-        print(f"vsgen sweep: ignored {journal.bad_lines} unreadable line(s) in "
-              f"{out / JOURNAL_FILE}; those runs are done again", file=sys.stderr)
     return done
 
 
 @contextlib.contextmanager
-def _locked(out: Path) -> Iterator[None]:
+def _locked(out: Path, what: str = "sweep") -> Iterator[None]:
     fh = open(out / LOCK_FILE, "a+")
     try:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            raise SweepError("--out", f"{out} is in use by another vsgen sweep") from None
+            raise SweepError("--out", f"{out} is in use by another vsgen {what}") from None
         yield  # the file stays: unlinking it would let two sweeps lock different inodes
     finally:
         fh.close()
 
 
-def _write_json(path: Path, obj: Any) -> None:
+def write_json(path: Path, obj: Any) -> None:
+    """``obj`` as indented JSON at ``path``, atomically."""
     with atomic_target(path) as fh:
         fh.write((json.dumps(to_jsonable(obj), indent=2, sort_keys=True) + "\n").encode())
 
 
-# ---------------------------------------------------------------- the campaign loop
+# ---------------------------------------------------------------- the journaled loop
+Finish = Callable[[dict[int, dict[str, Any]], int, float, bool, dict[str, Any]], CampaignResult]
+
+
+@dataclass
+class Plan:
+    """What the journaled loop needs from a campaign (a sweep or a comparison).
+
+    ``wanted``: the journal indices this invocation covers (``done`` may hold others);
+    ``finish(records, new_runs, wall_s, complete, extra)`` writes the tables and summary."""
+    spec: dict[str, Any]
+    wanted: list[int]
+    done: dict[int, dict[str, Any]]
+    task: Callable[[int], dict[str, Any]]
+    error_record: Callable[[int, str], dict[str, Any]]
+    finish: Finish
+    configurations: list[str]
+    backend: str
+    label: str
+    what: str = "sweep"
+
+
+def _compile(plan: Plan) -> None:
+    from vsgen.runtime.backends import BackendError, load_backend  # noqa: PLC0415
+    for conf in plan.configurations:  # compiled once here; a missing compiler fails before a run
+        try:
+            load_backend(conf, backend=plan.backend)
+        except BackendError as e:
+            raise SweepError("--backend", str(e)) from None
+
+
+def _bar(plan: Plan, records: dict[int, dict[str, Any]], stack: contextlib.ExitStack,
+         progress: bool) -> Callable[[], None]:
+    """A progress bar over ``plan.wanted`` showing the success rate; returns its update."""
+    from tqdm.auto import tqdm  # noqa: PLC0415
+    wanted = set(plan.wanted)
+    bar = tqdm(total=len(wanted), initial=len(wanted & set(records)), unit="run",
+               dynamic_ncols=True, desc=plan.label, disable=not progress, mininterval=0.5)
+    stack.callback(bar.close)
+
+    def update() -> None:
+        got = [records[i] for i in wanted if i in records]
+        ok = sum(1 for r in got if r.get("status") in SUCCESS)
+        bar.set_postfix_str(f"success {100.0 * ok / len(got):.1f}% ({ok}/{len(got)})",
+                            refresh=False)
+        bar.update(1)
+    return update
+
+
+def run_plan(plan: Plan, out: Path, scheduler: str | None, workers: int | None, progress: bool,
+             timeout: float, use_dask: bool, task: Callable[[dict[str, Any]], dict[str, Any]]
+             ) -> CampaignResult:
+    """Run the missing tasks of ``plan`` into ``out``, journaling each as it finishes; an
+    interruption still writes the tables and a summary marked incomplete."""
+    records = dict(plan.done)
+    todo = [i for i in plan.wanted if i not in records]
+    extra: dict[str, Any] = {"scheduler": scheduler or "local", "workers": workers}
+    if todo:
+        _compile(plan)
+    t0, new = time.perf_counter(), 0
+    with contextlib.ExitStack() as stack:
+        locked = out.is_dir()
+        if locked:  # an existing folder: refuse a concurrent campaign before starting anything
+            stack.enter_context(_locked(out, plan.what))
+        runner = stack.enter_context(open_runner(scheduler, workers, timeout, use_dask)) \
+            if todo else None
+        out.mkdir(parents=True, exist_ok=True)
+        if not locked:
+            stack.enter_context(_locked(out, plan.what))
+        write_json(out / SPEC_FILE, plan.spec)
+        journal = Journal(out / JOURNAL_FILE)
+        stack.callback(journal.close)
+        if runner is None:
+            return plan.finish(records, 0, 0.0, True, extra)
+        extra.update(workers=runner.workers, executor=runner.name)
+        update = _bar(plan, records, stack, progress)
+        complete = False
+        try:
+            results = stack.enter_context(contextlib.closing(runner.results(
+                [(i, plan.task(i)) for i in todo], task, plan.error_record)))
+            for i, rec in results:
+                if i not in records:                     # never journal a run twice
+                    journal.append(rec)
+                    records[i] = rec
+                    new += 1
+                    update()
+            complete = True
+        finally:
+            if not complete:
+                with contextlib.suppress(Exception):
+                    plan.finish(records, new, time.perf_counter() - t0, False, extra)
+        return plan.finish(records, new, time.perf_counter() - t0, True, extra)
+
+
+# ---------------------------------------------------------------- the sweep
 def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
             new_runs: int, wall: float, complete: bool, extra: dict[str, Any]) -> CampaignResult:
     recs = [records[i] for i in sorted(records) if i < campaign.runs]
@@ -130,7 +239,7 @@ def _finish(campaign: Campaign, out: Path, records: dict[int, dict[str, Any]],
                "new_runs_this_session": new_runs, "wall_s_this_session": wall,
                "runs_per_minute_this_session": 60.0 * new_runs / wall if new_runs and wall else None,
                "parquet": have_parquet(), **extra}
-    _write_json(out / SUMMARY_FILE, summary)
+    write_json(out / SUMMARY_FILE, summary)
     files.append(out / SUMMARY_FILE)
     files += write_figures(recs, varied, out, f"{campaign.spec()['scenario']} sweep")
     return CampaignResult(out, recs, stats, new_runs, wall, complete, files)
@@ -151,63 +260,14 @@ def run_campaign(campaign: Campaign, out: os.PathLike[str] | str, scheduler: str
     ``use_dask`` None: Dask when installed, else local worker processes; ``task`` is the
     function each worker runs on a row (:func:`run_one`; tests pass a faulty one)."""
     out = Path(out)
-    use_dask = check_scheduler(scheduler, use_dask)
-    done = check_folder(out, campaign)
-    todo = [i for i in range(campaign.runs) if i not in done]
-    records = dict(done)
-    t0 = time.perf_counter()
-    new = 0
-    extra: dict[str, Any] = {"scheduler": scheduler or "local", "workers": workers}
-    if todo:
-        from vsgen.runtime.backends import BackendError, load_backend  # noqa: PLC0415
-        try:  # compiled once here, and a missing compiler is an error before any run
-            load_backend(campaign.configuration, backend=campaign.backend)
-        except BackendError as e:
-            raise SweepError("--backend", str(e)) from None
-    with contextlib.ExitStack() as stack:
-        locked = out.is_dir()
-        if locked:  # an existing folder: refuse a concurrent sweep before starting anything
-            stack.enter_context(_locked(out))
-        runner = stack.enter_context(open_runner(scheduler, workers, timeout, use_dask)) \
-            if todo else None
-        out.mkdir(parents=True, exist_ok=True)
-        if not locked:
-            stack.enter_context(_locked(out))
-        _write_json(out / SPEC_FILE, campaign.spec())
-        journal = Journal(out / JOURNAL_FILE)
-        stack.callback(journal.close)
-        if runner is None:
-            return _finish(campaign, out, records, 0, 0.0, True, extra)
-        extra.update(workers=runner.workers, executor=runner.name)
-        from tqdm.auto import tqdm  # noqa: PLC0415
-        ok = sum(1 for i in range(campaign.runs) if records.get(i, {}).get("status")
-                 in ("converged", "ok"))
-        bar = tqdm(total=campaign.runs, initial=len(done), unit="run", dynamic_ncols=True,
-                   desc=f"sweep {campaign.spec()['scenario']}", disable=not progress,
-                   mininterval=0.5)
-        stack.callback(bar.close)
-        complete = False
-        try:
-            results = stack.enter_context(contextlib.closing(runner.results(
-                [(i, campaign.task(i)) for i in todo], task,
-                lambda i, why: _error_record(campaign, i, why))))
-            for i, rec in results:
-                if i in records:                     # never journal a run twice
-                    continue
-                journal.append(rec)
-                records[i] = rec
-                new += 1
-                ok += rec.get("status") in ("converged", "ok")
-                n = sum(1 for j in records if j < campaign.runs)
-                bar.set_postfix_str(f"success {100.0 * ok / n:.1f}% ({ok}/{n})", refresh=False)
-                bar.update(1)
-            complete = True
-        finally:
-            wall = time.perf_counter() - t0
-            if not complete:
-                with contextlib.suppress(Exception):
-                    _finish(campaign, out, records, new, wall, False, extra)
-        return _finish(campaign, out, records, new, wall, True, extra)
+    dask = check_scheduler(scheduler, use_dask)
+    plan = Plan(spec=campaign.spec(), wanted=list(range(campaign.runs)),
+                done=check_folder(out, campaign), task=campaign.task,
+                error_record=lambda i, why: _error_record(campaign, i, why),
+                finish=lambda *a: _finish(campaign, out, *a),
+                configurations=[campaign.configuration], backend=campaign.backend,
+                label=f"sweep {campaign.spec()['scenario']}")
+    return run_plan(plan, out, scheduler, workers, progress, timeout, dask, task)
 
 
 # ---------------------------------------------------------------- command line
