@@ -18,6 +18,7 @@ COMMANDS = {
                  "write the generated C as a CMake project with an example loop"),
     "bench": ("vsgen.studies.bench", "bench_main", "measure every performance figure"),
     "sweep": ("vsgen.studies.sweep", "sweep_main", "Monte Carlo campaign over a scenario"),
+    "compare": ("vsgen.studies.compare", "compare_main", "paired comparison of control laws"),
     "report": ("vsgen.studies.report", "report_main", "reproduction report of the paper's claims"),
 }
 
