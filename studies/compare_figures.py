@@ -42,7 +42,8 @@ def _case_figure(case: str, summary: Mapping[str, Any],
     rate = np.array([per[law]["success_rate"] or 0.0 for law in laws])
     lo = np.array([per[law]["success_ci"][0] for law in laws])
     hi = np.array([per[law]["success_ci"][1] for law in laws])
-    ax[0].bar(x, rate, yerr=[np.maximum(rate - lo, 0), np.maximum(hi - rate, 0)], capsize=4, color="tab:blue", alpha=0.7)
+    err = [np.maximum(rate - lo, 0), np.maximum(hi - rate, 0)]
+    ax[0].bar(x, rate, yerr=err, capsize=4, color="tab:blue", alpha=0.7)
     ax[0].set_xticks(x, laws, rotation=30, ha="right")
     ax[0].set_ylim(0, 1.05)
     ax[0].set_ylabel("success rate (95 % Wilson)")

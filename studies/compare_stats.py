@@ -49,7 +49,7 @@ def _time_stats(recs: Sequence[Mapping[str, Any]], key: str, seed: int) -> dict[
     t = np.array([time_to(r, key) for r in recs])
     out: dict[str, Any] = {"reached": int(np.isfinite(t).sum())}
     for name, q in (("median", 0.5), ("p90", 0.9)):
-        lo, hi = bootstrap_ci(t, lambda a, q=q: quantile(a, q), BOOT, seed=seed)
+        lo, hi = bootstrap_ci(t, q, BOOT, seed=seed)
         # null = never (inf): JSON has no infinity
         out[name], out[f"{name}_ci"] = _fin(quantile(t, q)), [_fin(lo), _fin(hi)]
     return out
@@ -68,8 +68,8 @@ def law_stats(recs: Sequence[Mapping[str, Any]], seed: int = 0) -> dict[str, Any
         out[key] = _time_stats(recs, key, seed)
     for key in MEDIAN_FIGURES:
         v = np.array([float(r[key]) for r in recs if r.get(key) is not None])
-        med = float(np.median(v)) if v.size else None
-        ci = bootstrap_ci(v, np.median, BOOT, seed=seed) if v.size else (math.nan, math.nan)
+        med = quantile(v, 0.5) if v.size else None
+        ci = bootstrap_ci(v, 0.5, BOOT, seed=seed)
         out[key] = {"n": int(v.size), "median": med, "median_ci": [_fin(ci[0]), _fin(ci[1])],
                     "max": float(v.max()) if v.size else None}
     return out

@@ -11,13 +11,13 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["wilson", "quantile", "bootstrap_ci", "sign_test", "wilcoxon", "PairedTest",
+__all__ = ["wilson", "quantile", "bootstrap_ci", "sign_test", "wilcoxon", "PairedTest", "paired_differences",
            "Z95", "EXACT_WILCOXON_MAX_N"]
 
 Z95 = 1.959963984540054          # the standard normal's 97.5 % point
@@ -48,15 +48,23 @@ def quantile(x: ArrayLike, q: float) -> float:
     return float(np.quantile(a, q, method="inverted_cdf"))
 
 
-def bootstrap_ci(x: ArrayLike, stat: Callable[[NDArray[np.float64]], float],
-                 n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """Percentile-bootstrap interval of ``stat`` over resamples of ``x`` (fixed seed)."""
+def _sorted_quantile(s: NDArray[np.float64], q: float) -> NDArray[np.float64]:
+    """:func:`quantile` of each row of the row-sorted ``s``."""
+    n = s.shape[-1]
+    k = max(int(math.ceil(q * n - 1e-12)) - 1, 0)
+    return s[..., k]
+
+
+def bootstrap_ci(x: ArrayLike, q: float, n_boot: int = 2000, level: float = 0.95,
+                 seed: int = 0) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the ``q``-quantile (:func:`quantile`) of ``x``
+    (``n_boot`` resamples with replacement, fixed seed: reproducible)."""
     a = np.asarray(x, dtype=float)
     if a.size == 0:
         return math.nan, math.nan
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, a.size, size=(n_boot, a.size))
-    vals = np.array([stat(a[row]) for row in idx])
+    boots = np.sort(a[rng.integers(0, a.size, size=(n_boot, a.size))], axis=1)
+    vals = _sorted_quantile(boots, q)
     lo = (1.0 - level) / 2
     return quantile(vals, lo), quantile(vals, 1.0 - lo)
 
