@@ -1,0 +1,48 @@
+"""vsgen compare end to end: a small comparison runs, writes its table, resumes and extends."""
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from vsgen.studies.compare import MARKDOWN_FILE, compare_main, run_comparison
+from vsgen.studies.compare_spec import build_comparison
+
+pytestmark = pytest.mark.integration
+
+LAWS = ("adaptive", "transpose_frozen")
+
+
+def _lines(folder):
+    return (folder / "results.jsonl").read_text().splitlines()
+
+
+def test_small_comparison_end_to_end_resumes_and_extends(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    args = ["S1", "--laws", ",".join(LAWS), "--runs", "3", "--T", "0.3", "--workers", "1",
+            "--out", str(out), "--no-progress"]
+    assert compare_main(args) == 0
+    printed = capsys.readouterr().out
+    assert "6/6 runs" in printed and "On S1 the best law is" in printed
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 6 and {r["law"] for r in rows} == set(LAWS)
+    by_draw: dict[str, set[str]] = {}
+    for line in _lines(out):
+        rec = json.loads(line)
+        by_draw.setdefault(rec["draw"], set()).add(json.dumps([rec["seed"], rec["values"]]))
+    assert all(len(v) == 1 for v in by_draw.values()) and len(by_draw) == 3   # paired draws
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] and summary["u_max"] == 1.0 and summary["runs_found"] == 6
+    text = (out / MARKDOWN_FILE).read_text()
+    assert "controller.u_max = 1 rad/s for every law" in text and "| `adaptive` |" in text
+    assert (out / "compare_S1.png").stat().st_size > 1000
+    # the same command again: nothing is run twice
+    assert compare_main(args) == 0 and len(_lines(out)) == 6
+    # more draws: only the new ones run, the first three are kept
+    cmp_ = build_comparison(["S1"], LAWS, 4, overrides={"integrator.T": 0.3})
+    res = run_comparison(cmp_, out, workers=1, progress=False, use_dask=False)
+    assert res.new_runs == 2 and len(_lines(out)) == 8 and res.complete
+    # a different budget in the same folder is refused before any run
+    assert compare_main([*args, "--u-max", "0.5"]) == 2
+    assert "u_max" in capsys.readouterr().err and len(_lines(out)) == 8
