@@ -41,18 +41,29 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
                     figs: Mapping[str, str]) -> str:
     """The claim-by-claim text (numbers from report_theory; figure paths relative)."""
     T = summ.get("t_end")
-    rms_at = summ.get("rms_at", {})
     wins = pe["windows"]
-    r50 = [w["rank50"] for w in wins]
     cond50 = [float(w["eig50"][-1] / w["eig50"][0]) if w["eig50"][0] > 0 else 0.0 for w in wins]
-    r51 = [w["rank51"] for w in wins]
-    n50, n51 = pe["size50"], pe["size51"]
-    slow = modes["slowest_tau"]
     T_txt = f"[0, {num(T, '.3g')}] s"
     limit = summ.get("stability_limit")
     sn = summ.get("stability_number") or modes.get("stability_number")   # at t = 0 (the run's monitor)
-    headroom = limit / sn if limit and sn else None
-    claims = [
+    claims = _claims(summ, modes, resid, pe, lyap, cond50, T_txt)
+    out = [f"Measured on the {name} run of the adaptive law above (RK4, dt = "
+           f"{summ.get('dt')} s, T = {num(T, '.3g')} s).", "",
+           table(("claim of Theorem 1", "measured", "verdict"), claims), ""]
+    out += _modes_text(summ, modes, resid, pe, figs, sn, limit)
+    out += _pe_text(pe, lyap, figs, cond50)
+    return "\n".join(out)
+
+
+def _claims(summ: Mapping[str, Any], modes: Mapping[str, Any], resid: Mapping[str, Any],
+            pe: Mapping[str, Any], lyap: Mapping[str, Any], cond50: list[float],
+            T_txt: str) -> list[tuple[str, str, str]]:
+    """The rows of the claim table: claim, what was measured, verdict."""
+    r50 = [w["rank50"] for w in pe["windows"]]
+    r51 = [w["rank51"] for w in pe["windows"]]
+    n50, n51 = pe["size50"], pe["size51"]
+    slow = modes["slowest_tau"]
+    return [
         ("‖e(t)‖ → 0", f"RMS {num(summ.get('rms_initial'), '.1f')} px → "
          f"{num(summ.get('rms_final'), '.3g')} px over {T_txt}; late decay "
          f"τ ≈ {num(modes['measured_tau'], '.3g')} s against the slowest mode "
@@ -73,10 +84,15 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
          f"consistent with V̇ ≤ 0 over {T_txt}" if lyap.get("monotone")
          else "not consistent: V rose"),
     ]
-    out = [f"Measured on the {name} run of the adaptive law above (RK4, dt = "
-           f"{summ.get('dt')} s, T = {num(T, '.3g')} s).", "",
-           table(("claim of Theorem 1", "measured", "verdict"), claims), ""]
-    out += ["### 4.1 e → 0: rate and slow modes", "",
+
+
+def _modes_text(summ: Mapping[str, Any], modes: Mapping[str, Any], resid: Mapping[str, Any],
+                pe: Mapping[str, Any], figs: Mapping[str, str], sn: Any, limit: Any) -> list[str]:
+    """Subsections 4.1 (rate and slow modes) and 4.2 (best-scale residual)."""
+    rms_at = summ.get("rms_at", {})
+    n50 = pe["size50"]
+    headroom = limit / sn if limit and sn else None
+    out = ["### 4.1 e → 0: rate and slow modes", "",
             "RMS pixel error per point at fixed times: " + ", ".join(
                 f"{k} s: {num(v, '.3g')} px" for k, v in rms_at.items()) + ".", "",
             f"Linearised error dynamics ė ≈ −kZ⁻¹ΠΠ̂ᵀe at t = {num(modes['t'], '.3g')} s (Π with "
@@ -99,7 +115,16 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
             f"{num(resid['r1'], '.4f')} (c = {num(resid['c0'], '.4f')} → "
             f"{num(resid['c1'], '.4f')}), while the prediction error goes "
             f"{num(summ.get('pred_rms_initial'), '.3g')} → {num(summ.get('pred_rms_final'), '.3g')}"
-            " px: W̄Θ̃ → 0 without Θ̃ → 0.", "", f"![Θ̂ against Θ]({figs['theta']})", "",
+            " px: W̄Θ̃ → 0 without Θ̃ → 0.", "", f"![Θ̂ against Θ]({figs['theta']})", ""]
+    return out
+
+
+def _pe_text(pe: Mapping[str, Any], lyap: Mapping[str, Any], figs: Mapping[str, str],
+             cond50: list[float]) -> list[str]:
+    """Subsections 4.3 (persistent excitation) and 4.4 (the Lyapunov function)."""
+    wins = pe["windows"]
+    n50, n51 = pe["size50"], pe["size51"]
+    out = [
             "### 4.3 Persistent excitation (50) and (51)", "",
             f"Windows of {pe['window']:g} s, samples every {pe['stride']} steps (rectangle rule); "
             "ranks are numerical (SVD, numpy's default tolerance).", ""]
@@ -115,7 +140,7 @@ def theorem_section(name: str, summ: Mapping[str, Any], modes: Mapping[str, Any]
             f"increase {num(lyap.get('max_increase'), '.3g')}. The Lyapunov argument needs "
             "α > max z strictly and bounded signals (erratum 7).", "",
             f"![V]({figs['lyapunov']})", ""]
-    return "\n".join(out)
+    return out
 
 
 def _eig(v: complex) -> str:
