@@ -6,7 +6,9 @@ writes ``report.md`` with its figures (``figures/``, ``montecarlo/``) through an
 verification tables (``vsgen.derive.verify.run()``, imported lazily: the only use of the
 derivation side), S1 and S2 adaptive law against the baselines, Theorem 1 claim by claim
 (:mod:`vsgen.studies.report_theory`), identifiability of Θ, a Monte Carlo summary (the sweep
-code) and the benchmark table (``vsgen.studies.bench.run``). ``--quick`` shortens every
+code), the benchmark table (``vsgen.studies.bench.run``) and, with ``--compare DIR``, the
+paired comparison of the control laws from a ``vsgen compare`` folder (its tables, figures and
+the conclusion computed from its numbers; :mod:`vsgen.studies.report_studies`). ``--quick`` shortens every
 horizon (a smoke test; its numbers are not the paper's).
 """
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.output import OutputError, RunFolder
+from vsgen.studies import report_studies
 from vsgen.studies import report_theory as rt
 from vsgen.studies.report_md import adaptation_section, identifiability_rows, num, table, theorem_section
 
@@ -75,8 +78,8 @@ def _blas_single_thread() -> None:
 
 class Report:
     def __init__(self, rf: RunFolder, cfg: Settings, workers: int | None,
-                 scheduler: str | None, progress: bool) -> None:
-        self.rf, self.cfg = rf, cfg
+                 scheduler: str | None, progress: bool, compare: Path | None = None) -> None:
+        self.rf, self.cfg, self.compare = rf, cfg, compare
         self.workers, self.scheduler, self.progress = workers, scheduler, progress
         self.backends: dict[str, Any] = {}
         self.runs: dict[tuple[str, str], Any] = {}
@@ -253,63 +256,17 @@ class Report:
                 + table(("scenario", "poses", "rank Σ W̄ᵀW̄", "σ_min", "next σ", "gap",
                          "abs cos(null, Θ)", "‖W̄Θ‖/(‖W̄‖‖Θ‖)"), identifiability_rows(res)))
 
-    # ------------------------------------------------------------ 6
+    # ------------------------------------------------------------ 6, 7, 8
     def monte_carlo(self) -> str:
-        from vsgen.studies.sweep import run_campaign  # noqa: PLC0415
-        from vsgen.studies.sweep_spec import build_campaign  # noqa: PLC0415
-        c = build_campaign("S1", self.cfg.mc_runs, seed=1, T=self.cfg.mc_T)
-        res = run_campaign(c, self.rf.path("montecarlo"), scheduler=self.scheduler,
-                           workers=self.workers, progress=self.progress)
-        with contextlib.suppress(OSError):
-            (res.folder / ".lock").unlink()  # nobody else writes inside the report's folder
-        st = res.stats
-        lo, hi = st["success_rate_95ci"]
-        rows = [("runs", st["runs"]), ("success (converged or ok)",
-                f"{st['successes']} = {100 * st['success_rate']:.1f} % (95 % CI "
-                f"{100 * lo:.1f}–{100 * hi:.1f} %)"),
-                ("status counts", ", ".join(f"{k} {v}" for k, v in sorted(st["status_counts"].items())))]
-        for key, label in (("t_1px", "time to 1 px"), ("t_05px", "time to 0.5 px")):
-            q = st[key]
-            rows.append((label, f"median {q['median']:.3g} s, p10 {q['p10']:.3g}, p90 "
-                                f"{q['p90']:.3g}, n = {q['n']}" if q.get("n") else "never reached"))
-        rows.append(("throughput", f"{num(res.runs_per_minute, '.1f')} runs/min "
-                                   f"({res.new_runs} runs in {res.wall_s:.1f} s, worker start-up "
-                                   "included)"))
-        dists = ", ".join(f"`{k}` ~ {d.text()}" for k, d in c.dists.items() if d.kind != "const")
-        T = c.T if c.T is not None else c.base.get("integrator", {}).get("T")
-        return (f"`vsgen sweep S1 --runs {c.runs} --seed 1" + (f" --T {c.T:g}" if c.T else "")
-                + f"` (default campaign: random starts and calibration errors), T = {T} s per "
-                f"run. Distributions: {dists}.\n\n" + table(("quantity", "value"), rows)
-                + "\n\nTables: [results.csv](montecarlo/results.csv), "
-                "[campaign.json](montecarlo/campaign.json).\n\n"
-                "![success rate](montecarlo/success_rate.png)\n\n"
-                "![convergence times](montecarlo/convergence_times.png)\n\n"
-                "![success against each varied quantity](montecarlo/success_vs_varied.png)\n")
+        return report_studies.monte_carlo(self.rf, self.cfg.mc_runs, self.cfg.mc_T,
+                                          self.scheduler, self.workers, self.progress)
 
-    # ------------------------------------------------------------ 7
     def benchmark(self) -> str:
-        import importlib.util  # noqa: PLC0415
-        if importlib.util.find_spec("vsgen.studies.bench") is None:
-            return "Skipped: `vsgen.studies.bench` does not exist in this installation."
-        from vsgen.studies import bench  # noqa: PLC0415
-        if not callable(getattr(bench, "run", None)):
-            return "Skipped: `vsgen.studies.bench` exposes no `run()` returning the figures."
-        only = ["step", "sim"] if self.cfg.quick else ["derive", "compile", "step", "sim"]
-        res = bench.run(quick=True, only=only)
-        tg = res.get("targets", {})
-        rows = [(k, num(st["median"], ".4g"), num(st["min"], ".4g"), num(st["p75"], ".4g"),
-                 st["n"], st.get("unit", ""),
-                 (f"{tg[k]['op']} {tg[k]['limit']:g}: " + ("met" if tg[k]["met"] else "MISSED"))
-                 if k in tg else "") for k, st in res.get("stats", {}).items()]
-        ratios = [(k, num(v, ".4g")) for k, v in res.get("ratios", {}).items()]
-        mach = ", ".join(f"{k}: {v}" for k, v in res.get("machine", {}).items())
-        notes = "".join(f"\n- {n}" for n in res.get("notes", []))
-        return (f"`vsgen.studies.bench.run(quick=True, only={only})`: quick settings (few "
-                "repeats, short horizons); `vsgen bench` gives the full figures, and the sweep "
-                "throughput is in section 6.\n\n"
-                + table(("figure", "median", "min", "p75", "n", "unit", "target"), rows)
-                + ("\n\n" + table(("ratio (medians of this run)", "value"), ratios) if ratios else "")
-                + f"\n\nMachine: {mach}." + (f"\n\nNotes:{notes}" if notes else ""))
+        return report_studies.benchmark(self.cfg.quick)
+
+    def comparison(self) -> str:
+        assert self.compare is not None
+        return report_studies.comparison(self.rf, self.compare)
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -335,11 +292,14 @@ def _log(msg: str) -> None:
 
 
 def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
-          scheduler: str | None = None, progress: bool = False) -> tuple[str, list[str]]:
-    """Measure everything and return (markdown, failed section titles); figures go into rf."""
+          scheduler: str | None = None, progress: bool = False,
+          compare: Path | None = None) -> tuple[str, list[str]]:
+    """Measure everything and return (markdown, failed section titles); figures go into rf.
+
+    ``compare``: a ``vsgen compare`` folder, reported as section 8."""
     t0 = time.perf_counter()
     load0 = _loadavg()
-    rep = Report(rf, cfg, workers, scheduler, progress)
+    rep = Report(rf, cfg, workers, scheduler, progress, compare)
     texts: dict[str, str] = {}
     holder: dict[str, str] = {}
 
@@ -353,6 +313,10 @@ def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
     for title, fn in zip(SECTIONS[2:], (rep.baselines, rep.theorem, rep.identifiability,
                                         rep.monte_carlo, rep.benchmark), strict=False):
         texts[title] = rep.section(title, fn)
+    titles = list(SECTIONS)
+    if compare is not None:
+        titles.append(report_studies.COMPARE_SECTION)
+        texts[titles[-1]] = rep.section(titles[-1], rep.comparison)
     wall = time.perf_counter() - t0
     mode = "quick (short horizons: a smoke test, not the paper's figures)" if cfg.quick else "full"
     head = [
@@ -369,7 +333,7 @@ def build(rf: RunFolder, cfg: Settings, workers: int | None = None,
                                        [(t, f"{s:.1f}" if t != SECTIONS[1] else
                                          "(with section 1)") for t, s in rep.timings]
                                        + [("total", f"{wall:.1f}")]), ""]
-    return "\n".join(head + [texts[t] for t in SECTIONS] + tail), rep.failed
+    return "\n".join(head + [texts[t] for t in titles] + tail), rep.failed
 
 
 def report_main(argv: list[str]) -> int:
@@ -384,14 +348,18 @@ def report_main(argv: list[str]) -> int:
                     "vsgen[sweep]; default: a local Dask cluster, or local worker processes "
                     "without Dask)")
     ap.add_argument("--mc-runs", type=int, help="Monte Carlo runs (default 40, --quick 4)")
+    ap.add_argument("--compare", metavar="DIR", help="a `vsgen compare` folder: adds section 8, "
+                    "its tables and the conclusion computed from its numbers")
     args = ap.parse_args(argv)
     if args.mc_runs is not None and args.mc_runs < 1:
         ap.error("--mc-runs must be >= 1")
+    from vsgen.errors import FieldError  # noqa: PLC0415
     from vsgen.studies.sweep_exec import check_scheduler  # noqa: PLC0415
     from vsgen.studies.sweep_spec import SweepError  # noqa: PLC0415
     try:
         check_scheduler(args.scheduler)      # before any work: --scheduler needs Dask
-    except SweepError as e:
+        compare = report_studies.check_compare_dir(args.compare) if args.compare else None
+    except (SweepError, FieldError) as e:
         print(f"vsgen report: {e}", file=sys.stderr)
         return 2
     _blas_single_thread()
@@ -401,7 +369,7 @@ def report_main(argv: list[str]) -> int:
         rf = RunFolder(out, force=force)
         with rf:
             md, failed = build(rf, Settings.make(args.quick, args.mc_runs), args.workers,
-                               args.scheduler, progress=sys.stderr.isatty())
+                               args.scheduler, progress=sys.stderr.isatty(), compare=compare)
             rf.write_text("report.md", md)
     except OutputError as e:
         print(f"vsgen report: {e}", file=sys.stderr)

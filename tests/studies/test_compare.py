@@ -151,3 +151,40 @@ def test_tables_show_intervals_and_never():
     p = md.paired_table(s, "S1")
     assert "`dls` − `adaptive`" in p and "wilcoxon" in p
     assert not math.isnan(s["paired"]["S1"]["dls"]["log10_rms_T"]["p"])
+
+
+# ---------------------------------------------------------------- the report's section
+def _compare_folder(tmp_path, frozen_factor):
+    from vsgen.studies.sweep import write_json
+    folder = tmp_path / f"cmp{frozen_factor}"
+    folder.mkdir()
+    s = summarise(_records(frozen_factor), ["S1"], LAWS4, 12, "adaptive")
+    s.update(command="vsgen compare S1 --runs 12 --out x", u_max=1.0, complete=True, nominal=False)
+    write_json(folder / "summary.json", s)
+    write_json(folder / "campaign.json", {"kind": "compare"})
+    return folder
+
+
+def test_report_section_words_come_from_the_compare_folder(tmp_path):
+    from vsgen.runtime.io.output import RunFolder
+    from vsgen.studies import report_studies
+    texts = []
+    for factor in (1.0, 3.0):
+        folder = report_studies.check_compare_dir(_compare_folder(tmp_path, factor))
+        with RunFolder(tmp_path / f"rep{factor}") as rf:
+            texts.append(report_studies.comparison(rf, folder))
+    assert "adaptation does not help" in texts[0] and "adaptation helps" in texts[1]
+    assert "u_max = 1 rad/s" in texts[0] and "| `dls` |" in texts[0]
+
+
+def test_report_refuses_a_folder_that_is_not_a_comparison(tmp_path, capsys):
+    from vsgen.studies.report import report_main
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "campaign.json").write_text(json.dumps({"scenario": "S1"}))
+    (sweep / "summary.json").write_text("{}")
+    for bad, why in ((sweep, "not a comparison"), (tmp_path / "none", "not a vsgen compare folder")):
+        assert report_main(["--out", str(tmp_path / "rep"), "--compare", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert "--compare" in err and why in err
+    assert not (tmp_path / "rep").exists()
