@@ -108,11 +108,14 @@ def _adaptation_sentence(summary: Mapping[str, Any], case: str) -> str | None:
     t = pr["log10_rms_T"]
     med = t["median_difference"]           # log10 RMS(frozen) − log10 RMS(adaptive), per draw
     p = "–" if t["p"] is None else num(t["p"], ".2g")
-    if med is None or not _significant(t) or abs(med) < SAME_RMS_DEX:
-        ratio = "–" if med is None else num(10 ** med, ".3g")
+    if med is None or abs(med) < SAME_RMS_DEX:
         return (f"On {case} adaptation does not help: `{ADAPTIVE}` and `{FROZEN}` (Θ̂ frozen at "
-                f"its initial value) end at the same RMS within the spread of the draws "
-                f"(frozen/adaptive median ratio {ratio}, p = {p}).")
+                f"its initial value) end at the same RMS (frozen/adaptive median ratio "
+                f"{'–' if med is None else num(10 ** med, '.3g')}, p = {p}).")
+    if not _significant(t):
+        return (f"On {case} adaptation does not help measurably: frozen/adaptive median RMS "
+                f"ratio {num(10 ** med, '.3g')}, not significant on {t['n']} untied draws "
+                f"(p = {p}).")
     return (f"On {case} adaptation {'helps' if med > 0 else 'hurts'}: `{ADAPTIVE}` ends at "
             f"{num(10 ** (-med), '.3g')} times the RMS of `{FROZEN}` (median over the draws, "
             f"p = {p}).")

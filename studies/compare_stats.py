@@ -110,18 +110,20 @@ def paired(a: Sequence[Mapping[str, Any] | None], b: Sequence[Mapping[str, Any] 
             "t_1px": _test_dict(sign_test(d_t))}
 
 
-def _key(rate: float | None, t: float | None, rms: float | None) -> tuple[float, float, float]:
-    return (-(rate or 0.0), math.inf if t is None else t, math.inf if rms is None else rms)
+def _rank(s: Mapping[str, Any]) -> tuple[float, ...]:
+    inf = math.inf
+    med = lambda k: inf if s[k]["median"] is None else float(s[k]["median"])  # noqa: E731
+    return (-(s["success_rate"] or 0.0), med("t_01px"), med("rms_T"), med("t_1px"))
 
 
 def best_law(per_law: Mapping[str, Mapping[str, Any]], exclude: Iterable[str] = ()) -> str | None:
-    """The law with the highest success rate, then the shortest median t_1px, then the smallest
-    median RMS at T (laws in ``exclude``, e.g. those given the true calibration, never win)."""
+    """The law with the highest success rate, then the shortest median time to 0.1 px, then the
+    smallest median RMS at T, then the shortest median time to 1 px (laws in ``exclude``, e.g.
+    those given the true calibration, never win)."""
     cand = [(law, s) for law, s in per_law.items() if law not in set(exclude) and s["n"]]
     if not cand:
         return None
-    return min(cand, key=lambda ls: _key(ls[1]["success_rate"], ls[1]["t_1px"]["median"],
-                                         ls[1]["rms_T"]["median"]))[0]
+    return min(cand, key=lambda ls: _rank(ls[1]))[0]
 
 
 def summarise(records: Iterable[Mapping[str, Any]], cases: Sequence[str], laws: Sequence[str],

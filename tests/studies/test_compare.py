@@ -127,9 +127,16 @@ def test_statistics_of_records():
 
 
 def test_a_law_given_the_true_calibration_never_wins():
-    per = {"ibvs_true": {"n": 3, "success_rate": 1.0, "t_1px": {"median": 0.1}, "rms_T": {"median": 0}},
-           "adaptive": {"n": 3, "success_rate": 1.0, "t_1px": {"median": 1.0}, "rms_T": {"median": 1}}}
-    assert best_law(per, ["ibvs_true"]) == "adaptive" and best_law(per) == "ibvs_true"
+    def law(t01, rms, rate=1.0):
+        return {"n": 3, "success_rate": rate, "t_1px": {"median": 0.1}, "t_01px": {"median": t01},
+                "rms_T": {"median": rms}}
+    per = {"ibvs_true": law(0.5, 0.0), "adaptive": law(None, 0.3), "dls": law(None, 0.2)}
+    assert best_law(per, ["ibvs_true"]) == "dls" and best_law(per) == "ibvs_true"
+    per["adaptive"] = law(4.0, 0.09)        # reaching 0.1 px outranks a lower RMS at T
+    assert best_law(per, ["ibvs_true"]) == "adaptive"
+    per["dls"] = law(None, 0.2, rate=1.0)
+    per["adaptive"] = law(4.0, 0.09, rate=2 / 3)   # success first
+    assert best_law(per, ["ibvs_true"]) == "dls"
 
 
 def test_the_conclusion_follows_the_numbers():
