@@ -115,7 +115,18 @@ def _write_csv(records: list[dict[str, Any]], out: Path) -> Path:
     return out / "results.csv"
 
 
-def _markdown(cmp_: Comparison, summary: dict[str, Any], horizons: dict[str, float]) -> str:
+def _errors(records: list[dict[str, Any]], case: str) -> list[str]:
+    """One line per (law, distinct error message) of the case's runs that raised."""
+    seen: dict[tuple[str, str], int] = {}
+    for r in records:
+        if r.get("case") == case and r.get("status") == "error":
+            key = (str(r.get("law")), str(r.get("error", ""))[:200])
+            seen[key] = seen.get(key, 0) + 1
+    return [f"- `{law}`, {n} run(s): {msg}" for (law, msg), n in sorted(seen.items())]
+
+
+def _markdown(cmp_: Comparison, summary: dict[str, Any], horizons: dict[str, float],
+              records: list[dict[str, Any]]) -> str:
     head = [f"# Paired comparison of {len(cmp_.laws)} laws on {', '.join(cmp_.cases)}", "",
             f"- Command: `{summary['command']}`", f"- Date: {summary['date']}; machine: "
             f"{summary['machine']}; load average at the end: {summary['load']}",
@@ -133,7 +144,11 @@ def _markdown(cmp_: Comparison, summary: dict[str, Any], horizons: dict[str, flo
     for c in cmp_.cases:
         head += [f"## {c}", "", md.law_table(summary, c), "",
                  f"Paired against `{summary['baseline']}` (better = lower; p two-sided):", "",
-                 md.paired_table(summary, c), "", f"![{c}]({figure_name(c)})", ""]
+                 md.paired_table(summary, c), ""]
+        errors = _errors(records, c)
+        if errors:
+            head += ["Runs that stopped with an error (counted as failures):", "", *errors, ""]
+        head += [f"![{c}]({figure_name(c)})", ""]
     return "\n".join(head)
 
 
@@ -155,7 +170,7 @@ def _finish(cmp_: Comparison, out: Path, command: str, records: dict[int, dict[s
     write_json(out / SUMMARY_FILE, summary)
     files += write_figures(recs, summary, horizons, out)
     with atomic_target(out / MARKDOWN_FILE) as fh:
-        fh.write(_markdown(cmp_, summary, horizons).encode("utf-8"))
+        fh.write(_markdown(cmp_, summary, horizons, recs).encode("utf-8"))
     files += [out / SUMMARY_FILE, out / MARKDOWN_FILE]
     return CampaignResult(out, recs, summary, new, wall, summary["complete"], files)
 

@@ -47,10 +47,11 @@ def law_table(summary: Mapping[str, Any], case: str) -> str:
                      _med(s, "rms_T"), f"{_med(s, 'pose_error_m', '.3g', 1e3)} / "
                                        f"{_med(s, 'pose_error_deg')}",
                      _med(s, "max_abs_u"), f"{_med(s, 'scale_residual')} (c {_med(s, 'scale_c')})",
-                     _med(s, "depth_error", ".3g", 100.0)))
+                     _med(s, "depth_error", ".3g", 100.0),
+                     ", ".join(f"{k} {v}" for k, v in sorted(s["status_counts"].items()))))
     return table(["law", "success [95 % Wilson]", "t_1px median [95 %] (s)", "t_1px p90 (s)",
                   "t_01px median (s)", "t_01px p90 (s)", "RMS at T (px)", "pose error (mm / °)",
-                  "max abs u (rad/s)", "min_c‖Θ̂−cΘ‖/‖Θ‖ at T", "depth error at T (%)"], rows)
+                  "max abs u (rad/s)", "min_c‖Θ̂−cΘ‖/‖Θ‖ at T", "depth error at T (%)", "statuses"], rows)
 
 
 def _test(t: Mapping[str, Any]) -> str:
