@@ -96,9 +96,12 @@ def _case_sentence(summary: Mapping[str, Any], case: str) -> str:
     vs = summary.get("best_vs_reference", {}).get(case)
     if vs:
         su = vs["success"]
-        words += (f"; against `{vs['reference']}` (the same wrong calibration) it succeeds on "
-                  f"{su['better']} draws where that fails and fails on {su['worse']} where it "
-                  f"succeeds (p = {num(su['p'], '.2g') if su['p'] is not None else '–'})")
+        ref = f"`{vs['reference']}` (the same wrong calibration)"
+        if su["n"] == 0:
+            words += f"; it succeeds on exactly the draws where {ref} does"
+        else:
+            words += (f"; against {ref} it succeeds on {su['better']} draws where that fails and "
+                      f"fails on {su['worse']} where it succeeds (exact p = {num(su['p'], '.2g')})")
     return words + "."
 
 
