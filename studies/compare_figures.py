@@ -56,6 +56,7 @@ def _case_figure(case: str, summary: Mapping[str, Any],
     ax[1].legend(fontsize=8)
     base = summary["baseline"]
     b = [r.get("rms_T") if r else None for r in aligned[base]]
+    everything: list[float] = []
     for law in laws:
         if law == base:
             continue
@@ -63,10 +64,16 @@ def _case_figure(case: str, summary: Mapping[str, Any],
         pts = [(y, z) for y, z in zip(b, a, strict=True) if y and z and y > 0 and z > 0]
         if pts:
             ax[2].scatter(*zip(*pts, strict=True), s=10, label=law)
+            everything += [v for pt in pts for v in pt]
     ax[2].set_xscale("log")
     ax[2].set_yscale("log")
-    lim = ax[2].get_xlim()
-    ax[2].plot(lim, lim, "k--", lw=0.8)
+    if everything:       # the same decades on both axes, so the diagonal is y = x
+        lim = (min(everything) / 3, max(everything) * 3)
+        ax[2].set_xlim(lim)
+        ax[2].set_ylim(lim)
+        ax[2].plot(lim, lim, "k--", lw=0.8)
+        ax[2].legend(fontsize=8)
+    ax[2].minorticks_off()
     ax[2].set_xlabel(f"RMS at T of {base} (px)")
     ax[2].set_ylabel("RMS at T of the other law, same draw (px)")
     ax[2].legend(fontsize=8)
