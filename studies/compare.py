@@ -25,6 +25,7 @@ import json
 import os
 import platform
 import shlex
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -235,9 +236,18 @@ def _build(args: argparse.Namespace) -> Comparison:
                             args.backend, args.u_max, args.nominal, sets, args.baseline)
 
 
+class _Terminated(Exception):
+    """SIGTERM, raised in the main thread so that the finished runs are summarised (incomplete)."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
 def compare_main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     out = Path(args.out)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         res = run_comparison(_build(args), out, args.scheduler, args.workers,
                              not args.no_progress and sys.stderr.isatty(), args.timeout,
@@ -245,11 +255,15 @@ def compare_main(argv: list[str]) -> int:
     except (SweepError, ScenarioError) as e:
         print(f"vsgen compare: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, _Terminated) as e:
         kept = (out / JOURNAL_FILE).exists()
-        print("vsgen compare: interrupted; " + (f"finished runs are kept in {out}: run the same "
-              "command to continue" if kept else "no run had finished"), file=sys.stderr)
-        return 130
+        how = "terminated (SIGTERM)" if isinstance(e, _Terminated) else "interrupted"
+        print(f"vsgen compare: {how}; " + (f"finished runs are kept in {out} and summarised as "
+              "incomplete: run the same command to continue" if kept else "no run had finished"),
+              file=sys.stderr)
+        return 143 if isinstance(e, _Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(f"{res.folder}: {res.stats['runs_found']}/{res.stats['runs_expected']} runs "
           f"({res.new_runs} new in {res.wall_s:.0f} s)")
     print(md.conclusion(res.stats))

@@ -46,3 +46,27 @@ def test_small_comparison_end_to_end_resumes_and_extends(tmp_path, capsys):
     # a different budget in the same folder is refused before any run
     assert compare_main([*args, "--u-max", "0.5"]) == 2
     assert "u_max" in capsys.readouterr().err and len(_lines(out)) == 8
+
+
+def test_sigterm_keeps_finished_runs_and_marks_the_summary_incomplete(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "cmp"
+    cmd = [sys.executable, "-m", "vsgen", "compare", "S1", "--laws", ",".join(LAWS), "--runs", "6",
+           "--T", "1.0", "--workers", "1", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "results.jsonl").is_file() and _lines(out):
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    assert "terminated (SIGTERM)" in err
+    kept = len(_lines(out))
+    summary = json.loads((out / "summary.json").read_text())
+    assert 1 <= kept < 12 and summary["complete"] is False and summary["runs_found"] == kept
+    assert "INCOMPLETE" in (out / MARKDOWN_FILE).read_text()
