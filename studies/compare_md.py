@@ -37,7 +37,8 @@ def _med(s: Mapping[str, Any], key: str, fmt: str = ".3g", scale: float = 1.0) -
 def law_table(summary: Mapping[str, Any], case: str) -> str:
     """One row per law: success, times (bootstrap intervals), medians of the other figures."""
     rows = []
-    for law, s in summary["per"][case].items():
+    for law in summary["laws"]:          # the command's order (summary.json sorts its keys)
+        s = summary["per"][case][law]
         tag = " (true calibration: reference)" if law in summary.get("oracle_laws", ()) else ""
         rows.append((f"`{law}`{tag}", _rate(s),
                      _ci(s["t_1px"]["median"], s["t_1px"]["median_ci"]),
@@ -63,7 +64,8 @@ def paired_table(summary: Mapping[str, Any], case: str) -> str:
     """Every law against the baseline on the same draws (better / worse / tied draws, p)."""
     base = summary["baseline"]
     rows = []
-    for law, pr in summary["paired"][case].items():
+    for law in [x for x in summary["laws"] if x in summary["paired"][case]]:
+        pr = summary["paired"][case][law]
         med = pr["log10_rms_T"]["median_difference"]
         ratio = "–" if med is None else num(10 ** med, ".3g")
         rows.append((f"`{law}` − `{base}`", pr["pairs"], _test(pr["success"]),
