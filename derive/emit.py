@@ -290,7 +290,7 @@ def main(argv: list[str]) -> int:
     default_size = (args.points, args.joints) == (4, N_JOINTS)
     if args.out is None:
         if not default_size:
-            from vsgen.derived import derived_dir  # noqa: PLC0415
+            from vsgen.derived import derived_dir
             return _fill_cache(derived_dir(args.points, args.joints), args.points, args.joints)
         if not args.check and not source_checkout():
             print(f"vsgen derive: {DEFAULT_OUT} is an installed package, not a source checkout; "

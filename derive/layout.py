@@ -58,7 +58,7 @@ C_PREFIX = {"params": "PAR", "state": "ST", "small": "SM", "info": "INFO", "work
 
 def size_of(expr: str, sizes: Mapping[str, int]) -> int:
     """The value of a size expression (integer arithmetic on the size symbols only)."""
-    value = eval(expr, {"__builtins__": {}}, dict(sizes))  # noqa: S307 (expressions of this module)
+    value = eval(expr, {"__builtins__": {}}, dict(sizes))  # expressions of this module
     return int(value)
 
 

@@ -222,7 +222,7 @@ def run(quick: bool = False, repeat: int | None = None, only: list[str] | None =
     from vsgen.runtime.backends.compile import compiler
     try:
         cc = compiler()
-    except Exception:  # noqa: BLE001
+    except Exception:
         cc = None
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="vsgen-bench-") as tmp:

@@ -88,7 +88,7 @@ def _sim_routes(b: Bench, s: Any, T: float) -> dict[str, tuple[Any, Any, float]]
     for route, h in horizons.items():
         try:
             be = load_backend(CONFIG, route)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             b.notes.append(f"sim_{route}_s: backend unavailable: {exc}")
             continue
         routes[route] = (be, s if h == T else sc.replace(s, integrator__T=h), T / h)

@@ -154,7 +154,7 @@ def _api_routes(b: Bench, be: Any, st: dict[str, Any], ref: tuple[np.ndarray, np
         key = f"{name}_step_us" if name != "c" else "c_api_step_us"
         try:
             b_ = be if name == "c" else load_backend(CONFIG, name)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             b.notes.append(f"{key}: backend {name} unavailable: {exc}")
             continue
         fn = _route(b_, st)

@@ -118,7 +118,7 @@ def machine(cc: str | None) -> dict[str, Any]:
     for mod in ("numpy", "casadi"):
         try:
             info[mod] = importlib.import_module(mod).__version__
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             info[mod] = f"unavailable ({exc})"
     if cc:
         try:

@@ -11,11 +11,11 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from vsgen.runtime.io.output import atomic_target  # noqa: E402
-from vsgen.studies.compare_stats import time_to  # noqa: E402
+from vsgen.runtime.io.output import atomic_target
+from vsgen.studies.compare_stats import time_to
 
 __all__ = ["write_figures", "figure_name"]
 

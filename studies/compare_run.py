@@ -60,7 +60,7 @@ def run_pair_member(task: Mapping[str, Any]) -> dict[str, Any]:
         be = _backend(s.configuration, str(task.get("backend", "c")))
         sim = Simulation(s, backend=be, controller=str(task["law"]), log_every=LOG_EVERY)
         out.update(_figures(sim, sim.run(progress=False, interruptible=False)))
-    except Exception as e:  # noqa: BLE001 (a failing run is a result and counts as a failure)
+    except Exception as e:  # a failing run is a result and counts as a failure
         out.update({k: None for k in FIGURES}, status="error", T=None, n_events=0,
                    error=f"{type(e).__name__}: {e}".replace("\n", " ")[:2000])
     out["wall_s"] = time.perf_counter() - t0

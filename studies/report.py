@@ -88,7 +88,7 @@ class Report:
 
     def backend(self, configuration: str) -> Any:
         if configuration not in self.backends:
-            from vsgen.runtime.backends import load_backend  # noqa: PLC0415
+            from vsgen.runtime.backends import load_backend
             self.backends[configuration] = load_backend(configuration, backend="c")
         return self.backends[configuration]
 
@@ -104,7 +104,7 @@ class Report:
         t0 = time.perf_counter()
         try:
             text = body()
-        except Exception as e:  # noqa: BLE001 (a failed section is reported, the rest goes on)
+        except Exception as e:  # a failed section is reported, the rest goes on
             self.failed.append(title)
             text = (f"**This section failed:** `{type(e).__name__}: {e}`\n\n```\n"
                     f"{traceback.format_exc(limit=6)}```\n")
@@ -113,7 +113,7 @@ class Report:
 
     # ------------------------------------------------------------ 1, 2
     def verification(self) -> tuple[str, str]:
-        from vsgen.derive import verify  # noqa: PLC0415 (the report needs the derivation side)
+        from vsgen.derive import verify  # the report needs the derivation side
         results, seconds = verify.run(n_states=self.cfg.verify_states)
         res = lambda r: "PASS" if r.passed else "FAIL"  # noqa: E731
         errata = [r for r in results if r.expected.startswith("fails")]
@@ -145,8 +145,8 @@ class Report:
 
     # ------------------------------------------------------------ 3
     def baselines(self) -> str:
-        from vsgen.runtime.io.plots import compare_figure  # noqa: PLC0415
-        from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
+        from vsgen.runtime.io.plots import compare_figure
+        from vsgen.runtime.sim.simulation import simulate
         out = []
         for name in ("S1", "S2"):
             s = self.scenario(name)
@@ -178,12 +178,12 @@ class Report:
 
     # ------------------------------------------------------------ 4
     def theorem(self) -> str:
-        import matplotlib.pyplot as plt  # noqa: PLC0415
+        import matplotlib.pyplot as plt
         r = self.runs.get(("S1", "adaptive"))
         s = self.scenario("S1")
         be = self.backend(s.configuration)
         if r is None:
-            from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
+            from vsgen.runtime.sim.simulation import simulate
             r = simulate(s, backend=be)
         tr, theta = r.trajectory, np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
         modes = rt.modes(be, s, tr, theta)
@@ -226,7 +226,7 @@ class Report:
 
     def adaptation(self) -> dict[str, dict]:
         """S1 and S2: the adaptive run against the frozen-Θ̂ run (run here if section 3 did not)."""
-        from vsgen.runtime.sim.simulation import simulate  # noqa: PLC0415
+        from vsgen.runtime.sim.simulation import simulate
         out = {}
         for name in ("S1", "S2"):
             s = self.scenario(name)
@@ -270,9 +270,9 @@ class Report:
 
 
 def _save(fig: Any, path: Path) -> None:
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
-    from vsgen.runtime.io.output import atomic_target  # noqa: PLC0415
+    from vsgen.runtime.io.output import atomic_target
     try:
         with atomic_target(path) as fh:
             fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
@@ -353,9 +353,9 @@ def report_main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     if args.mc_runs is not None and args.mc_runs < 1:
         ap.error("--mc-runs must be >= 1")
-    from vsgen.errors import FieldError  # noqa: PLC0415
-    from vsgen.studies.sweep_exec import check_scheduler  # noqa: PLC0415
-    from vsgen.studies.sweep_spec import SweepError  # noqa: PLC0415
+    from vsgen.errors import FieldError
+    from vsgen.studies.sweep_exec import check_scheduler
+    from vsgen.studies.sweep_spec import SweepError
     try:
         check_scheduler(args.scheduler)      # before any work: --scheduler needs Dask
         compare = report_studies.check_compare_dir(args.compare) if args.compare else None

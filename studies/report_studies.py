@@ -20,8 +20,8 @@ COMPARE_SECTION = "8. Paired comparison of the control laws"
 def monte_carlo(rf: RunFolder, runs: int, T: float | None, scheduler: str | None,
                 workers: int | None, progress: bool) -> str:
     """Section 6: the default sweep campaign around S1."""
-    from vsgen.studies.sweep import run_campaign  # noqa: PLC0415
-    from vsgen.studies.sweep_spec import build_campaign  # noqa: PLC0415
+    from vsgen.studies.sweep import run_campaign
+    from vsgen.studies.sweep_spec import build_campaign
     c = build_campaign("S1", runs, seed=1, T=T)
     res = run_campaign(c, rf.path("montecarlo"), scheduler=scheduler, workers=workers,
                        progress=progress)
@@ -54,10 +54,10 @@ def monte_carlo(rf: RunFolder, runs: int, T: float | None, scheduler: str | None
 
 def benchmark(quick: bool) -> str:
     """Section 7: the benchmark figures (quick settings)."""
-    import importlib.util  # noqa: PLC0415
+    import importlib.util
     if importlib.util.find_spec("vsgen.studies.bench") is None:
         return "Skipped: `vsgen.studies.bench` does not exist in this installation."
-    from vsgen.studies import bench  # noqa: PLC0415
+    from vsgen.studies import bench
     if not callable(getattr(bench, "run", None)):
         return "Skipped: `vsgen.studies.bench` exposes no `run()` returning the figures."
     only = ["step", "sim"] if quick else ["derive", "compile", "step", "sim"]
@@ -80,7 +80,7 @@ def benchmark(quick: bool) -> str:
 
 def check_compare_dir(path: str | Path) -> Path:
     """The folder of ``--compare``: a finished ``vsgen compare`` folder, else a FieldError."""
-    from vsgen.errors import FieldError  # noqa: PLC0415
+    from vsgen.errors import FieldError
     d = Path(path)
     spec, summ = d / "campaign.json", d / "summary.json"
     if not d.is_dir() or not spec.is_file() or not summ.is_file():
@@ -100,8 +100,8 @@ def check_compare_dir(path: str | Path) -> Path:
 
 def comparison(rf: RunFolder, folder: Path) -> str:
     """Section 8: the comparison's facts, conclusion, tables and figures (copied into the report)."""
-    from vsgen.studies import compare_md as md  # noqa: PLC0415
-    from vsgen.studies.compare_figures import figure_name  # noqa: PLC0415
+    from vsgen.studies import compare_md as md
+    from vsgen.studies.compare_figures import figure_name
     s: dict[str, Any] = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     out = [f"From the comparison folder `{folder.name}`: `{s.get('command', 'vsgen compare')}` "
            f"({s.get('date')}, {s.get('machine')}, load {s.get('load')}). "

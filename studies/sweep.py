@@ -157,7 +157,7 @@ class Plan:
 
 
 def _compile(plan: Plan) -> None:
-    from vsgen.runtime.backends import BackendError, load_backend  # noqa: PLC0415
+    from vsgen.runtime.backends import BackendError, load_backend
     for conf in plan.configurations:  # compiled once here; a missing compiler fails before a run
         try:
             load_backend(conf, backend=plan.backend)
@@ -168,7 +168,7 @@ def _compile(plan: Plan) -> None:
 def _bar(plan: Plan, records: dict[int, dict[str, Any]], stack: contextlib.ExitStack,
          progress: bool) -> Callable[[], None]:
     """A progress bar over ``plan.wanted`` showing the success rate; returns its update."""
-    from tqdm.auto import tqdm  # noqa: PLC0415
+    from tqdm.auto import tqdm
     wanted = set(plan.wanted)
     bar = tqdm(total=len(wanted), initial=len(wanted & set(records)), unit="run",
                dynamic_ncols=True, desc=plan.label, disable=not progress, mininterval=0.5)

@@ -40,7 +40,7 @@ Failed = Callable[[int, str], Record]
 def have_dask() -> bool:
     """True when ``dask.distributed`` imports."""
     try:
-        import distributed  # noqa: F401, PLC0415
+        import distributed  # noqa: F401
     except ImportError:
         return False
     return True
@@ -66,7 +66,7 @@ class DaskRunner(Runner):
 
     def results(self, tasks: Sequence[tuple[int, Task]], fn: Callable[[Task], Record],
                 failed: Failed) -> Iterator[tuple[int, Record]]:
-        from distributed import as_completed  # noqa: PLC0415
+        from distributed import as_completed
         futures = self.client.map(fn, [t for _, t in tasks], pure=False)
         index = {f.key: i for f, (i, _) in zip(futures, tasks, strict=False)}
         try:
@@ -78,7 +78,7 @@ class DaskRunner(Runner):
                     raise SweepError("--scheduler", f"lost the Dask cluster ({type(e).__name__}: "
                                      f"{e}); finished runs are kept: run the same command again "
                                      "to continue") from None
-                except Exception as e:  # noqa: BLE001 (e.g. KilledWorker: the run's own failure)
+                except Exception as e:  # e.g. KilledWorker: the run's own failure
                     rec = failed(i, f"{type(e).__name__}: {e}")
                 yield i, rec
         finally:
@@ -87,7 +87,7 @@ class DaskRunner(Runner):
 
 def _ignore_sigint() -> None:
     """Worker processes leave Ctrl-C to the campaign, which cancels them."""
-    import signal  # noqa: PLC0415
+    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -158,7 +158,7 @@ class ProcessRunner(Runner):
 
 
 def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
-    from distributed import Client, LocalCluster  # noqa: PLC0415
+    from distributed import Client, LocalCluster
     if scheduler:
         try:
             return Client(scheduler, timeout=timeout), None

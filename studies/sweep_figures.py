@@ -9,27 +9,17 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from vsgen.runtime.io.output import atomic_target  # noqa: E402
+from vsgen.runtime.io.output import atomic_target
+from vsgen.studies.stats import wilson
 
 __all__ = ["wilson", "statistics", "write_figures", "FIGURES"]
 
 SUCCESS = ("converged", "ok")
 FIGURES = ("success_rate.png", "convergence_times.png", "success_vs_varied.png")
 DPI = 110
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success fraction k/n ((0, 1) if n = 0)."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, min(p, c - h)), min(1.0, max(p, c + h))
 
 
 def _times(records: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:

@@ -52,7 +52,7 @@ def _tune_malloc() -> None:
         return
     _malloc_tuned = True
     with contextlib.suppress(Exception):
-        import ctypes  # noqa: PLC0415
+        import ctypes
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, 32 * 1024 * 1024)     # M_MMAP_THRESHOLD
         libc.mallopt(-1, 256 * 1024 * 1024)    # M_TRIM_THRESHOLD
@@ -65,7 +65,7 @@ def _backend(configuration: str, name: str) -> Any:
         cache = _local.backends = {}
     key = (configuration, name)
     if key not in cache:
-        from vsgen.runtime.backends import load_backend  # noqa: PLC0415
+        from vsgen.runtime.backends import load_backend
         cache[key] = load_backend(configuration, backend=name)
     return cache[key]
 
@@ -114,7 +114,7 @@ def run_one(row: Mapping[str, Any]) -> dict[str, Any]:
                    pred_rms_final=_num(summ.get("pred_rms_final")),
                    max_abs_u=_num(summ.get("max_abs_u")), n_events=len(events),
                    events=_events_text(events), error="")
-    except Exception as e:  # noqa: BLE001 (a failing run is a result, the campaign goes on)
+    except Exception as e:  # a failing run is a result, the campaign goes on
         out.update(status="error", t_1px=None, t_05px=None, rms_final=None, pred_rms_final=None,
                    max_abs_u=None, n_events=0, events="",
                    error=f"{type(e).__name__}: {e}".replace("\n", " ")[:2000])
@@ -191,7 +191,7 @@ def _flat(rec: Mapping[str, Any], fields: list[str]) -> dict[str, Any]:
 
 def have_parquet() -> bool:
     try:
-        import pyarrow  # noqa: F401, PLC0415
+        import pyarrow  # noqa: F401
     except ImportError:
         return False
     return True
@@ -212,8 +212,8 @@ def write_tables(records: list[Mapping[str, Any]], fields: list[str], folder: Pa
         fh.write(buf.getvalue().encode("utf-8"))
     written.append(folder / "results.csv")
     if have_parquet():
-        import pyarrow as pa  # noqa: PLC0415
-        import pyarrow.parquet as pq  # noqa: PLC0415
+        import pyarrow as pa
+        import pyarrow.parquet as pq
         table = pa.Table.from_pylist(rows) if rows else pa.table({c: [] for c in cols})
         with atomic_target(folder / "results.parquet") as fh:
             pq.write_table(table, fh)

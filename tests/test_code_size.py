@@ -17,9 +17,6 @@ MAX_FUNCTION_LINES = 60
 
 # (module path, function name or None for the module itself): why it is allowed for now
 ALLOWED: dict[tuple[str, str | None], str] = {
-    ("studies/report.py", None): "report is being split into data and rendering",
-    ("studies/report_md.py", "theorem_section"): "being split with report",
-    ("studies/sweep.py", "run_campaign"): "the sweep's execution is being restructured",
 }
 
 

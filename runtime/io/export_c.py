@@ -53,10 +53,10 @@ def _u_max(value: Any) -> float:
 
 def start_constants(configuration: str, generated: Path | None) -> dict[str, str]:
     """The start state of the configuration's reference scenario, as template values."""
-    from vsgen.runtime import scenario as sc  # noqa: PLC0415 (heavy imports only when run)
-    from vsgen.runtime.backends import load_backend  # noqa: PLC0415
-    from vsgen.runtime.backends.manifest import load_manifest  # noqa: PLC0415
-    from vsgen.runtime.sim.simulation import Simulation  # noqa: PLC0415
+    from vsgen.runtime import scenario as sc  # heavy imports only when run
+    from vsgen.runtime.backends import load_backend
+    from vsgen.runtime.backends.manifest import load_manifest
+    from vsgen.runtime.sim.simulation import Simulation
 
     manifest = load_manifest(generated)
     name = REFERENCE_SCENARIO[configuration]
@@ -66,7 +66,7 @@ def start_constants(configuration: str, generated: Path | None) -> dict[str, str
     ctl = scen.controller
     if sim.alpha is None or sim.gamma0_diag is None:
         raise BackendError(f"scenario {name}: the example loop needs the adaptive law")
-    from vsgen.runtime.backends.base import chain_inputs  # noqa: PLC0415
+    from vsgen.runtime.backends.base import chain_inputs
     pre, post, offset = chain_inputs(scen.dh, be.n_joints)
     return {
         "SCENARIO": name, "Q0": _c_list(scen.q0), "PRE": _c_list(pre), "POST": _c_list(post),
@@ -93,7 +93,7 @@ def _render(name: str, values: dict[str, str]) -> str:
 
 def export(out: Path, configuration: str, generated: Path | None = None) -> list[Path]:
     """Write the CMake project into ``out``; returns the files written."""
-    from vsgen.runtime.backends.manifest import load_manifest  # noqa: PLC0415
+    from vsgen.runtime.backends.manifest import load_manifest
 
     if configuration not in REFERENCE_SCENARIO:
         raise FieldError("--configuration", f"must be one of "

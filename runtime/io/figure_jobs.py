@@ -51,11 +51,11 @@ def _child(traj: Mapping[str, Any], info: Mapping[str, Any], out: Path,
     try:
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        from vsgen.runtime.io.plots import write_figures  # noqa: PLC0415
+        from vsgen.runtime.io.plots import write_figures
         write_figures(traj, info, out, names)
     except KeyboardInterrupt:
         code = 130
-    except BaseException as e:  # noqa: BLE001 (reported to the parent, which decides)
+    except BaseException as e:  # reported to the parent, which decides
         code, msg = 1, f"{type(e).__name__}: {e}".encode()
     finally:
         with contextlib.suppress(OSError):
@@ -85,7 +85,7 @@ def _stop(pid: int) -> None:
 
 def draw(traj: Mapping[str, Any], info: Mapping[str, Any], out: Path) -> list[str]:
     """Write every figure of the run into ``out``; the problems (none: an empty list)."""
-    from vsgen.runtime.io.plots import FIGURES  # noqa: PLC0415
+    from vsgen.runtime.io.plots import FIGURES
     if _usable_cores() < 2 or not hasattr(os, "fork"):
         return _here(traj, info, out, FIGURES)
     r, w = os.pipe()
@@ -108,9 +108,9 @@ def draw(traj: Mapping[str, Any], info: Mapping[str, Any], out: Path) -> list[st
 
 def _here(traj: Mapping[str, Any], info: Mapping[str, Any], out: Path,
           names: Sequence[str]) -> list[str]:
-    from vsgen.runtime.io.plots import write_figures  # noqa: PLC0415
+    from vsgen.runtime.io.plots import write_figures
     try:
         write_figures(traj, info, out, names)
-    except Exception as e:  # noqa: BLE001 (a plotting failure must not lose the run)
+    except Exception as e:  # a plotting failure must not lose the run
         return [f"figures failed: {type(e).__name__}: {e}"]
     return []

@@ -48,7 +48,7 @@ _SCALAR_KEYS = ("V", "scale", "proj_active", "rms", "pred_rms")
 
 
 def _need(module: str) -> Any:
-    import importlib  # noqa: PLC0415
+    import importlib
     try:
         return importlib.import_module(module)
     except ImportError:
@@ -60,10 +60,10 @@ def theta_names(configuration: str, p: int) -> list[str]:
 
     Falls back to ``theta0 …`` when the manifest's layout has another length (code generated
     for another number of points than the run's)."""
-    from vsgen.runtime.backends.manifest import load_manifest  # noqa: PLC0415
+    from vsgen.runtime.backends.manifest import load_manifest
     try:
         names = load_manifest().layout(configuration).names
-    except (KeyError, Exception):  # noqa: BLE001 (no manifest: numbered names still work)
+    except (KeyError, Exception):  # no manifest: numbered names still work
         names = []
     return list(names) if len(names) == p else [f"theta{k}" for k in range(p)]
 

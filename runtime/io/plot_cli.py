@@ -43,12 +43,12 @@ def plot_main(argv: Sequence[str] | None = None, stdout: TextIO | None = None,
 
 def _redraw(args: argparse.Namespace) -> tuple[Path, list[Path]]:
     """Read the run folder and write its figures: (where, the files)."""
-    from vsgen.runtime.io.run_files import load_run  # noqa: PLC0415
+    from vsgen.runtime.io.run_files import load_run
     result = load_run(args.folder)
     target = Path(args.out) if args.out else Path(args.folder)
     if target.exists() and not target.is_dir():
         raise OutputError(target, "exists and is not a folder")
-    from vsgen.runtime.io.plots import run_info, write_figures  # noqa: PLC0415
+    from vsgen.runtime.io.plots import run_info, write_figures
     traj, info = run_info(result)
     try:
         return target, write_figures(traj, info, target)

@@ -113,7 +113,7 @@ def _scenario_of(info: Mapping[str, Any], out_dir: Path | None) -> Any:
     path = None if out_dir is None else out_dir / "scenario.json"
     if path is None or not path.is_file():
         return None
-    from vsgen.runtime import scenario as sc  # noqa: PLC0415
+    from vsgen.runtime import scenario as sc
     data = json.loads(path.read_text(encoding="utf-8"))
     data.pop("run", None)
     return sc.load(data)

@@ -185,13 +185,13 @@ def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[st
     rf.write_json("summary.json", result.summary)
     d = result.scenario.to_dict()
     d["controller"]["law"] = result.law
-    from vsgen import __version__  # noqa: PLC0415 (read once, from the installed metadata)
+    from vsgen import __version__  # read once, from the installed metadata
     d[RUN_KEY] = {"backend": result.backend, "controller": result.law, "vsgen": __version__,
                   "status": result.status}
     rf.write_json("scenario.json", d)
     if figures and result.trajectory["t"].size:
-        from vsgen.runtime.io.figure_jobs import draw  # noqa: PLC0415 (matplotlib only when drawing)
-        from vsgen.runtime.io.plots import run_info  # noqa: PLC0415
+        from vsgen.runtime.io.figure_jobs import draw  # matplotlib only when drawing
+        from vsgen.runtime.io.plots import run_info
         problems += draw(*run_info(result), rf.partial_path)
     return problems
 
@@ -206,7 +206,7 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     args, rf, sim = ready
     progress = not args.quiet and bool(getattr(sys.stderr, "isatty", lambda: False)())
     if not args.no_figures:
-        from vsgen.runtime.io.figure_jobs import preload  # noqa: PLC0415
+        from vsgen.runtime.io.figure_jobs import preload
         preload()           # matplotlib is imported while the run goes on
     with sigterm_stops() as term:
         try:
@@ -250,7 +250,7 @@ def _prepare(args: argparse.Namespace) -> tuple[argparse.Namespace, RunFolder, S
         raise ArgumentError(f"--log-every must be a positive integer, got {args.log_every}")
     folder = Path(args.out) if args.out else default_out_dir(scen.name, "runs")
     rf = RunFolder(folder, force=args.force, unique=not args.out)
-    from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (compiled on demand)
+    from vsgen.runtime.backends import load_backend  # compiled on demand
     backend = load_backend(scen.configuration, args.backend, allow_modified=args.allow_modified,
                            n_points=scen.n_points, n_joints=len(scen.q0),
                            generated=args.generated)
@@ -281,7 +281,7 @@ def scenario_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     out, err = stdout or sys.stdout, stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "new":
-        from vsgen.runtime.io.scenario_cli import new_main  # noqa: PLC0415
+        from vsgen.runtime.io.scenario_cli import new_main
         return new_main(argv[1:], out, err)
     usage = ("usage: vsgen scenario NAME | --list | new --help\n\nPrint a built-in scenario as TOML, e.g. "
              "'vsgen scenario S1 > my.toml', then 'vsgen simulate my.toml'.\n"

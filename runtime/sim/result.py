@@ -36,11 +36,11 @@ class SimResult:
     def to_dataframe(self) -> Any:
         """The trajectory as a ``pandas.DataFrame`` (one row per sample; needs the ``frames``
         extra); see :func:`vsgen.runtime.io.frames.to_dataframe` for the columns and units."""
-        from vsgen.runtime.io.frames import to_dataframe  # noqa: PLC0415 (pandas on demand)
+        from vsgen.runtime.io.frames import to_dataframe  # pandas on demand
         return to_dataframe(self)
 
     def to_xarray(self) -> Any:
         """The trajectory as an ``xarray.Dataset`` (dimensions time, joint, point, param; needs
         the ``frames`` extra); see :func:`vsgen.runtime.io.frames.to_xarray`."""
-        from vsgen.runtime.io.frames import to_xarray  # noqa: PLC0415 (xarray on demand)
+        from vsgen.runtime.io.frames import to_xarray  # xarray on demand
         return to_xarray(self)

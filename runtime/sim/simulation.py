@@ -145,7 +145,7 @@ class Simulation:
                          grid_stride=math.ceil((self.n_steps + 1) / (POSE_SAMPLES - 1)))
         bar = None
         if progress:
-            from tqdm.auto import tqdm  # noqa: PLC0415 (a widget in notebooks)
+            from tqdm.auto import tqdm  # a widget in notebooks
             bar = tqdm(total=self.n_steps, unit="step", desc=f"{s.name} {self.law}",
                        dynamic_ncols=True, mininterval=0.25, leave=False)
         interrupted, final_state = False, None

@@ -21,7 +21,7 @@ def load_backend_for(s: Scenario, backend: Any) -> Any:
         if backend not in BACKENDS:
             raise ScenarioError("backend", f"must be one of {', '.join(map(repr, BACKENDS))}, "
                                            f"got {backend!r}")
-        from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (lazy: compiled on demand)
+        from vsgen.runtime.backends import load_backend  # lazy: compiled on demand
         be = load_backend(s.configuration, backend=backend, n_points=s.n_points,
                           n_joints=len(s.q0))
     else:

@@ -170,7 +170,7 @@ def _cond(M: np.ndarray) -> float:
 
 
 def _conditions(d: Mapping[str, Any], scenario: Any, idx: np.ndarray) -> dict[str, np.ndarray]:
-    from vsgen.runtime.backends import load_backend  # noqa: PLC0415 (numpy route, no compiler)
+    from vsgen.runtime.backends import load_backend  # numpy route, no compiler
     be = load_backend(scenario.configuration, backend="numpy")
     s = scenario
     theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
