@@ -154,7 +154,7 @@ def identifiability_rows(results: Mapping[str, Mapping[str, Any]]) -> list[tuple
     rows = []
     for name, r in results.items():
         sv = np.asarray(r["sv_smallest"], float)
-        rows.append((name, r["poses"], f"{r['rank']} of {r['p']}", num(sv[0], ".2e"),
+        rows.append((name, r["poses"], f"{r['rank']} of {r['n_params']}", num(sv[0], ".2e"),
                      num(sv[1], ".2e") if sv.size > 1 else "—", num(r["gap"], ".2e"),
                      num(r["null_cos_theta"], ".12f"), num(r["W_theta_rel"], ".1e")))
     return rows

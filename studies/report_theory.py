@@ -153,7 +153,7 @@ def identifiability(be: Any, s: Scenario, theta: NDArray[np.float64], n_poses: i
     th = np.asarray(theta, float)
     cos = abs(float(v @ th) / (np.linalg.norm(v) * np.linalg.norm(th)))
     resid = float(np.linalg.norm(W @ th) / (np.linalg.norm(W) * np.linalg.norm(th)))
-    return {"poses": len(rows), "p": int(W.shape[1]), "rank": rank, "sv_smallest": sv[-3:][::-1],
+    return {"poses": len(rows), "n_params": int(W.shape[1]), "rank": rank, "sv_smallest": sv[-3:][::-1],
             "sv_largest": float(sv[0]), "gap": float(sv[-2] / sv[-1]) if sv[-1] > 0 else math.inf,
             "null_cos_theta": cos, "W_theta_rel": resid, "spread": spread}
 

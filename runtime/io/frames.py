@@ -55,8 +55,8 @@ def _need(module: str) -> Any:
         raise UsageError(f"{module} is not installed: pip install 'vsgen[frames]'") from None
 
 
-def theta_names(configuration: str, p: int) -> list[str]:
-    """The ``p`` Θ names of ``configuration`` from the generated manifest.
+def theta_names(configuration: str, n_params: int) -> list[str]:
+    """The ``n_params`` Θ names of ``configuration`` from the generated manifest.
 
     Falls back to ``theta0 …`` when the manifest's layout has another length (code generated
     for another number of points than the run's)."""
@@ -65,7 +65,7 @@ def theta_names(configuration: str, p: int) -> list[str]:
         names = load_manifest().layout(configuration).names
     except (KeyError, Exception):  # no manifest: numbered names still work
         names = []
-    return list(names) if len(names) == p else [f"theta{k}" for k in range(p)]
+    return list(names) if len(names) == n_params else [f"theta{k}" for k in range(n_params)]
 
 
 def _columns(result: SimResult) -> dict[str, np.ndarray]:

@@ -77,7 +77,7 @@ def unpack(traj: Mapping[str, Any], info: Mapping[str, Any]) -> dict[str, Any]:
     if n2 is None or n2 % 2:
         raise ValueError("cannot tell the number of points: need p, e, p_hat or info['p_d'] "
                          "with 2N columns")
-    d: dict[str, Any] = {"t": t, "N": n2 // 2, "idx": decimate_indices(T)}
+    d: dict[str, Any] = {"t": t, "n_points": n2 // 2, "idx": decimate_indices(T)}
     for k in ("p", "e", "p_hat"):
         d[k] = _arr(traj, k, n2, T)
     for k in ("z", "z_hat"):

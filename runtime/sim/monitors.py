@@ -131,11 +131,11 @@ class HealthMonitor:
         self.fov_continue, self.chatter = fov_continue, chatter
         self._outside = np.zeros(int(n_points), dtype=bool)
         self.joint_limit_hits = 0
-        self.W, self.H, self.N, self.dt = float(width), float(height), int(n_points), float(dt)
+        self.W, self.H, self.n_points, self.dt = float(width), float(height), int(n_points), float(dt)
         self.watch_v = watch_v
         self.events: list[dict[str, Any]] = []
         self._kind_counts: dict[str, int] = {}
-        self._inv_hi = 1.0 / np.tile([self.W, self.H], self.N)
+        self._inv_hi = 1.0 / np.tile([self.W, self.H], self.n_points)
         self.rms0: float | None = None
         self.stop: str | None = None
         # chatter

@@ -54,7 +54,7 @@ def image_figure() -> Figure:
 def image_plane(d: Mapping[str, Any], info: Mapping[str, Any], ax: Axes) -> Axes:
     """Draw the image plane (v pointing down, equal aspect) into ``ax``."""
     W, H = float(info["width"]), float(info["height"])
-    N, idx, cols = d["N"], d["idx"], colours(d["N"])
+    N, idx, cols = d["n_points"], d["idx"], colours(d["n_points"])
     ax.add_patch(Rectangle((0, 0), W, H, fill=False, edgecolor="0.3", lw=1.2, zorder=0))
     closed = dict(closed=True, fill=False, lw=1.0, zorder=1)
     if d["p_d"] is not None:
@@ -114,7 +114,7 @@ def feature_errors_figure(d: Mapping[str, Any], info: Mapping[str, Any]) -> Figu
     """Every image coordinate's error e_u,i and e_v,i against time (two panels)."""
     if d["e"] is None:
         return None
-    idx, N, cols = d["idx"], d["N"], colours(d["N"])
+    idx, N, cols = d["idx"], d["n_points"], colours(d["n_points"])
     ts = d["t"][idx]
     eu, ev = _uv(d["e"][idx])
     fig = new_figure(7.6, 5.6)
@@ -138,8 +138,8 @@ def depths_figure(d: Mapping[str, Any], info: Mapping[str, Any]) -> Figure | Non
         return None
     fig = new_figure()
     ax = time_axes(fig.add_subplot(), titled(info, "feature depths"), "depth [m]")
-    idx, ts, cols = d["idx"], d["t"][d["idx"]], colours(d["N"])
-    for i in range(d["N"]):
+    idx, ts, cols = d["idx"], d["t"][d["idx"]], colours(d["n_points"])
+    for i in range(d["n_points"]):
         if d["z"] is not None:
             ax.plot(ts, d["z"][idx, i], color=cols[i], lw=1.4, label=f"$z_{i + 1}$")
         if d["z_hat"] is not None:
