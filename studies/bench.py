@@ -310,6 +310,9 @@ class Bench:
         self.ratio("c_step_O2_over_default", "c_step_O2_us", "c_step_us")
         self.ratio("c_core_O2_over_default", "c_core_O2_us", "c_core_us")
         self.ratio("c_sim_step_ctypes_over_c", "c_sim_step_ctypes_us", "c_sim_step_us")
+        # the kernel against the machine's floor (same run), and sim_step at N = 12, 16
+        from vsgen.studies.bench_kernel import kernel_figures
+        kernel_figures(self)
 
     # -- simulation ---------------------------------------------------------------------------
     def sim(self) -> None:

@@ -1,5 +1,7 @@
 """The C timing program of ``vsgen bench``: a loop over the generated kernel, compiled
-against the very library the C backend loads, so that C figures carry no Python overhead."""
+against the very library the C backend loads, so that C figures carry no Python overhead.
+Batches are timed in process CPU time (the program is single-threaded), so that the other
+processes of a shared machine do not count as the kernel's time."""
 from __future__ import annotations
 
 import subprocess
@@ -23,9 +25,9 @@ TIMING_C = r"""/* vsgen bench: a timing loop over the generated kernel (written 
 #define NPAR @P@_N_PARAMS
 #define NINFO @P@_N_INFO
 
-static double now_s(void) {
+static double now_s(void) {   /* CPU time: a shared machine's other processes do not count */
   struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 

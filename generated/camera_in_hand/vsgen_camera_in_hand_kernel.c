@@ -12,6 +12,14 @@
 #define NPTS 4
 #define NJ 6                                 /* joints */
 #define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
+#define TJ 3                                    /* columns of a rank-k tile (8 rows) */
+/* a * b + c as one fused multiply-add where the target has it in hardware (C99 sets
+ * FP_FAST_FMA then), else the plain expression (a software fma would be slower) */
+#ifdef FP_FAST_FMA
+#define MADD(a, b, c) fma((a), (b), (c))
+#else
+#define MADD(a, b, c) ((a) * (b) + (c))
+#endif
 
 /* The blocks' layouts (offsets in doubles), written by vsgen derive from its layout table:
  * PAR_ the parameters, ST_ the state, SM_ the small state (the state without Gamma: the RK4
@@ -108,32 +116,54 @@ static void scatter_small(double* x, const double* xs) {
   x[ST_S] = xs[SM_S];
 }
 
-/* out[0..8) = sum_r a[r] Y[r, 0..8): eight sums kept in registers over the NR rows */
-static void block8(double* restrict out, const double* restrict a, const double* restrict Y) {
-  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
-  int r;
-  for (r = 0; r < NR; ++r) {
-    const double ar = a[r];
+/* T[j][i] = sum_{r < K} A[r, j] Y[r, i] for a tile of TJ columns j and 8 rows i (rows of A and
+ * Y with stride PP): 8 TJ sums in registers, each row r loads 8 entries of Y and TJ of A for
+ * 8 TJ multiply-adds (register blocking; compilers vectorize the 8). */
+static void tile(double T[TJ][8], const double* restrict A, const double* restrict Y, int K) {
+  double acc[TJ][8];
+  int r, i, j;
+  for (j = 0; j < TJ; ++j)
+    for (i = 0; i < 8; ++i) acc[j][i] = 0.0;
+  for (r = 0; r < K; ++r) {
     const double* restrict y = Y + (long)r * PP;
-    s0 += ar * y[0]; s1 += ar * y[1]; s2 += ar * y[2]; s3 += ar * y[3];
-    s4 += ar * y[4]; s5 += ar * y[5]; s6 += ar * y[6]; s7 += ar * y[7];
+    const double* restrict a = A + (long)r * PP;
+    for (j = 0; j < TJ; ++j) {
+      const double aj = a[j];
+      for (i = 0; i < 8; ++i) acc[j][i] = MADD(aj, y[i], acc[j][i]);
+    }
   }
-  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
-  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+  for (j = 0; j < TJ; ++j)
+    for (i = 0; i < 8; ++i) T[j][i] = acc[j][i];
 }
 
-/* out[0..8) = sum_r A[r, j] Y[r, 0..8) over the 4 NR rows of the RK4 stages (stride PP) */
-static void block8s(double* restrict out, const double* restrict A, const double* restrict Y) {
-  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
-  int r;
-  for (r = 0; r < 4 * NR; ++r) {
-    const double ar = A[(long)r * PP];
-    const double* restrict y = Y + (long)r * PP;
-    s0 += ar * y[0]; s1 += ar * y[1]; s2 += ar * y[2]; s3 += ar * y[3];
-    s4 += ar * y[4]; s5 += ar * y[5]; s6 += ar * y[6]; s7 += ar * y[7];
-  }
-  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
-  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+/* out = B + A' Y over K rows (B = Gamma, or zero when B is NULL): the upper triangle in tiles,
+ * each entry mirrored to the lower one, so that out is exactly symmetric. The last columns
+ * (fewer than TJ) go entry by entry. */
+static void syrk_upper(double* out, const double* B, const double* A, const double* Y, int K) {
+  double T[TJ][8];
+  int ib, jb, ii, jj, r;
+  for (jb = 0; jb + TJ <= P; jb += TJ)
+    for (ib = 0; ib < jb + TJ; ib += 8) {
+      tile(T, A + jb, Y + ib, K);
+      for (jj = 0; jj < TJ; ++jj) {
+        const int j = jb + jj;
+        for (ii = 0; ii < 8 && ib + ii <= j; ++ii) {
+          const long lo = (long)j * P + ib + ii;
+          const double v = B ? B[lo] + T[jj][ii] : T[jj][ii];
+          out[lo] = v;
+          out[(long)(ib + ii) * P + j] = v;
+        }
+      }
+    }
+  for (; jb < P; ++jb)
+    for (ii = 0; ii <= jb; ++ii) {
+      const long lo = (long)jb * P + ii;
+      double acc = 0.0, v;
+      for (r = 0; r < K; ++r) acc = MADD(A[(long)r * PP + jb], Y[(long)r * PP + ii], acc);
+      v = B ? B[lo] + acc : acc;
+      out[lo] = v;
+      out[(long)ii * P + jb] = v;
+    }
 }
 
 /* out[0..8) = sum_k coef[cidx[k]] M[ridx[k], 0..8), M with row stride P (sparse rows) */
@@ -144,8 +174,9 @@ static void sum_rows8(double* restrict out, const double* restrict coef, const i
   for (k = 0; k < count; ++k) {
     const double c = coef[cidx[k]];
     const double* restrict m = M + (long)ridx[k] * P;
-    s0 += c * m[0]; s1 += c * m[1]; s2 += c * m[2]; s3 += c * m[3];
-    s4 += c * m[4]; s5 += c * m[5]; s6 += c * m[6]; s7 += c * m[7];
+    s0 = MADD(c, m[0], s0); s1 = MADD(c, m[1], s1); s2 = MADD(c, m[2], s2);
+    s3 = MADD(c, m[3], s3); s4 = MADD(c, m[4], s4); s5 = MADD(c, m[5], s5);
+    s6 = MADD(c, m[6], s6); s7 = MADD(c, m[7], s7);
   }
   out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
   out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
@@ -158,8 +189,9 @@ static void sum_all_rows8(double* restrict out, const double* restrict coef, con
   for (k = 0; k < P; ++k) {
     const double c = coef[k];
     const double* restrict m = M + (long)k * P;
-    s0 += c * m[0]; s1 += c * m[1]; s2 += c * m[2]; s3 += c * m[3];
-    s4 += c * m[4]; s5 += c * m[5]; s6 += c * m[6]; s7 += c * m[7];
+    s0 = MADD(c, m[0], s0); s1 = MADD(c, m[1], s1); s2 = MADD(c, m[2], s2);
+    s3 = MADD(c, m[3], s3); s4 = MADD(c, m[4], s4); s5 = MADD(c, m[5], s5);
+    s6 = MADD(c, m[6], s6); s7 = MADD(c, m[7], s7);
   }
   out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
   out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
@@ -168,7 +200,7 @@ static void sum_all_rows8(double* restrict out, const double* restrict coef, con
 /* y += a x over p entries; restrict on parameters lets compilers vectorize at -O2 */
 static void axpy_p(double* restrict y, double a, const double* restrict x) {
   int i;
-  for (i = 0; i < P; ++i) y[i] += a * x[i];
+  for (i = 0; i < P; ++i) y[i] = MADD(a, x[i], y[i]);
 }
 int vsgen_camera_in_hand_iwork_size(void) { return 0 + 1; }
 
@@ -234,23 +266,12 @@ static void stage_update(const double* Gamma, const double* Yp, double cp, const
   }
 }
 
-/* Gamma_dot = -2 Y^T Y (49) from Y = Wbar Gamma, column by column, eight rows at a time with the
- * sums over the NR rows of Y in registers (compilers vectorize the eight). Every entry adds the
- * same products in the same order as its transpose, so Gamma_dot is exactly symmetric. Y rows
- * are padded to PP. */
-static void gamma_dot(double* Gamma_dot, const double* Y) {
-  int i, j, r;
-  for (j = 0; j < P; ++j) {
-    double a[NR];
-    double* out = Gamma_dot + (long)j * P;
-    for (r = 0; r < NR; ++r) a[r] = -2.0 * Y[(long)r * PP + j];
-    for (i = 0; i + 8 <= P; i += 8) block8(out + i, a, Y + i);
-    for (; i < P; ++i) {
-      double acc = 0.0;
-      for (r = 0; r < NR; ++r) acc += a[r] * Y[(long)r * PP + i];
-      out[i] = acc;
-    }
-  }
+/* Gamma_dot = -2 Y^T Y (49) from Y = Wbar Gamma (rows padded to PP with zeros), on the upper
+ * triangle and mirrored (exactly symmetric); A (NR x PP) is scratch for -2 Y. */
+static void gamma_dot(double* Gamma_dot, const double* Y, double* A) {
+  int i;
+  for (i = 0; i < NR * PP; ++i) A[i] = -2.0 * Y[i];
+  syrk_upper(Gamma_dot, 0, A, Y, NR);
 }
 
 void vsgen_camera_in_hand_update_terms(const double* Gamma, const double* W3_nz, const double* Wbar_nz,
@@ -258,7 +279,7 @@ void vsgen_camera_in_hand_update_terms(const double* Gamma, const double* W3_nz,
                             double* theta_dot, double* Gamma_dot, double* work) {
   double* Y = work + W_Y;
   stage_update(Gamma, 0, 0.0, W3_nz, Wbar_nz, e, p_tilde, alpha, theta_dot, Y, work);
-  gamma_dot(Gamma_dot, Y);
+  gamma_dot(Gamma_dot, Y, work + W_A);
 }
 
 /* Gamma_s-weighted projection (Gamma_s = Gamma - cp Yp' Yp) keeping W2 Theta_hat_2i >= eps */
@@ -445,26 +466,14 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   return 0;
 }
 
-/* out = Gamma + sum_r c[r] Y[r,:]' Y[r,:] over the 4 NR stage rows (stride PP), written for the
- * upper triangle in 8x8 tiles and mirrored, so that out is exactly symmetric. */
+/* out = Gamma + sum_r c[r] Y[r,:]' Y[r,:] over the 4 NR stage rows (stride PP), exactly
+ * symmetric; A (4 NR x PP) is scratch for diag(c) Y. */
 static void sym_update(double* out, const double* Gamma, const double* Y, const double* c,
                        double* A) {
-  int ib, jb, ii, jj, r, j;
-  double T[8][8];
-  for (r = 0; r < 4 * NR; ++r)                   /* A = diag(c) Y, once */
+  int r, j;
+  for (r = 0; r < 4 * NR; ++r)
     for (j = 0; j < PP; ++j) A[(long)r * PP + j] = c[r] * Y[(long)r * PP + j];
-  for (jb = 0; jb < P; jb += 8) {
-    for (ib = 0; ib <= jb; ib += 8) {
-      for (jj = 0; jj < 8; ++jj) block8s(T[jj], A + jb + jj, Y + ib);
-      for (jj = 0; jj < 8 && jb + jj < P; ++jj)
-        for (ii = 0; ii < 8 && ib + ii < P; ++ii) {
-          const long lo = (long)(jb + jj) * P + ib + ii, hi = (long)(ib + ii) * P + jb + jj;
-          if (ib == jb && ii > jj) continue;      /* the diagonal tile: upper part only */
-          out[lo] = Gamma[lo] + T[jj][ii];
-          out[hi] = out[lo];
-        }
-    }
-  }
+  syrk_upper(out, Gamma, A, Y, 4 * NR);
 }
 
 int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_dot, double* info,
@@ -477,7 +486,7 @@ int vsgen_camera_in_hand_rhs(const double* x, const double* params, double* x_do
   status = stage_eval(xs, x + ST_GAMMA, 0, 0.0, params, ds, Y, info, work, iwork);
   if (status != 0) return status;
   scatter_small(x_dot, ds);
-  gamma_dot(x_dot + ST_GAMMA, Y);
+  gamma_dot(x_dot + ST_GAMMA, Y, work + W_A);
   return 0;
 }
 
