@@ -152,10 +152,11 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         FN_CORE=f"{prefix}_core", FN_FKINE=f"{prefix}_fkine", FN_JACOB0=f"{prefix}_jacob0",
         FN_PIXELS=f"{prefix}_pixels",
     )
-    sizes = {"P": p, "N": n, "NR": 2 * n, "NJ": n_joints, "PP": -(-p // 8) * 8,
+    sizes = {"P": p, "N": n, "NR": 2 * n, "NJ": n_joints, "PP": -(-p // 24) * 24,  # whole tiles
              "NS": n_joints + p + 1,
              "W3_NNZ": subs["W3_NNZ"], "WB_NNZ": subs["WB_NNZ"], "ZD_NNZ": subs["ZD_NNZ"],
              "CASADI_W": subs["CASADI_W"]}
+    subs["PP"] = sizes["PP"]
     blk = kernel_layout(sizes, blocks)
     private, public = _layout_text(prefix, blk)
     subs.update(WORK_SIZE=layout.total(blk["work"]), IWORK_SIZE=subs["CASADI_IW"] + 1,

@@ -2,18 +2,25 @@
 here, the FLOP counts of ``controller_step`` and of one RK4 ``sim_step`` from the algorithm, the
 floors they give and the measured figures' ratios to them, and the RK4 step at more points.
 
-FLOP counts (a multiply-add is 2 FLOPs; N points, p parameters, NR = 2N pixel rows; the nonzeros
-of the derived regressors are ``wb`` (W̄), ``w3`` (W3); for camera_in_hand p = 12 + 27N,
-wb = 52N, w3 = 48N):
+FLOP counts (a multiply-add is 2 FLOPs; N points, p parameters, NR = 2N pixel rows, NJ joints;
+``wb``, ``w3`` the nonzeros of the derived W̄ and W3; for camera_in_hand p = 12 + 27N, wb = 52N,
+w3 = 48N), as the kernel's loops compute them:
 
-* Γ algebra of ``controller_step`` (:func:`step_flops`): g = αW̄ᵀp̃ + W3ᵀe costs 2(wb + w3) + 2NR,
-  Θ̂̇ = Γg 2p², Y = W̄Γ 2·wb·p, Γ̇ = −2YᵀY on the upper triangle, mirrored, NR·p(p + 1) + NR·p.
-* one RK4 step (:func:`sim_step_flops`): four stages of the above without Γ̇, three of them with
-  the low-rank correction of the stage gain Γ_s = Γ − c·Y'ᵀY' (Y'g: 2NR·p, Θ̂̇ −= 2NR·p,
-  W̄Y'ᵀ: 2·wb·NR, Y −= (W̄Y'ᵀ)Y': 2NR²·p), the rate of s (2·wb + 4p + 2NR per stage), the stage
-  points and the RK4 combination (2·3(p + NJ + 1) + 5(p + NJ + 1)), and the final update
-  Γ_next = Γ + Σ_s c_s Y_sᵀY_s over the 4NR stage rows on the upper triangle
-  (4NR·p(p + 1) + p(p + 1)/2 + 4NR·p).
+* a stage: e = p − p_d and p̃ = p − p̂ (2NR), g = αW̄ᵀp̃ + W3ᵀe (2wb + 2w3 + p), Θ̂̇ = Γg (2p²),
+  Y = W̄Γ (2wb·p); at the RK4 stages 2–4 the low-rank part of Γ_s = Γ − c·Y'ᵀY' adds Y'g and
+  Θ̂̇ −= (NR(2p + 1) + 2NR·p), W̄Y'ᵀ (2wb·NR + NR²) and Y −= (W̄Y'ᵀ)Y' (2NR²·p);
+* ``controller_step`` (:func:`step_flops`): one stage and Γ̇ = −2YᵀY on the upper triangle
+  (2NR·p(p + 1)/2, and NR·p for −2Y);
+* one RK4 ``sim_step`` (:func:`sim_step_flops`): four stages, the rate of s at each
+  (4p + 2wb + 3NR), the stage points and the RK4 sum (14(p + NJ + 1) + 4NR + 3), and
+  Γ_next = Γ + Σ c_r Y_rᵀY_r over the 4NR stage rows on the upper triangle
+  (2·4NR·p(p + 1)/2 + 4NR·p + p(p + 1)/2).
+
+At N = 4 (p = 120) that is 196,776 FLOPs for the step and 867,657 for the RK4 step. The kernel
+computes whole 8 x 3 tiles (a few entries below the diagonal: 7,800 instead of 7,260 at p = 120)
+over rows padded to a multiple of 24; ``executed=True`` counts that, and a saturated control
+adds :func:`saturation_flops` per stage. tests/generated/test_kernel_fast.py holds the executed
+count to the kernel compiled with a counting ``double`` (tests/generated/flop_counter.cpp).
 
 The floor of a figure is its FLOPs at the measured peak plus the measured time of the CasADi
 core it calls (once per controller step, four times per RK4 step), the part the kernel does not
@@ -108,35 +115,54 @@ class KernelSizes:
                    wb=nnz["Wbar"], w3=nnz["W3"])
 
 
-def _stage_flops(s: KernelSizes, low_rank: bool) -> int:
-    """g, Θ̂̇ = Γ_s g and Y = W̄Γ_s at one stage (with the low-rank correction of Γ_s or not)."""
-    p, nr = s.p, s.nr
-    flops = 2 * (s.wb + s.w3) + 2 * nr + 2 * p * p + 2 * s.wb * p
+def _tile_entries(p: int) -> int:
+    """Entries the kernel's 8 x 3 tiles compute for the upper triangle of a p x p product
+    (whole tiles: a few below the diagonal too); p(p + 1)/2 are needed."""
+    return sum(3 * 8 * -(-min(jb + 3, p) // 8) for jb in range(0, p, 3))
+
+
+def _syrk(s: KernelSizes, k: int, executed: bool) -> int:
+    """out = (B +) A'Y over k rows, upper triangle: 2k FLOPs an entry, and A = diag(c)·Y."""
+    p = s.p
+    entries = _tile_entries(p) if executed else p * (p + 1) // 2
+    width = -(-p // 24) * 24 if executed else p          # the padded rows of A
+    return 2 * k * entries + k * width
+
+
+def _stage(s: KernelSizes, low_rank: bool) -> int:
+    """One stage: e and p̃, g, Θ̂̇ = Γ_s g, Y = W̄Γ_s (with the low-rank part of Γ_s or not)."""
+    p, nr, wb = s.p, s.nr, s.wb
+    flops = 2 * nr + 2 * (wb + s.w3) + p + 2 * p * p + 2 * wb * p
     if low_rank:
-        flops += 2 * nr * p + 2 * nr * p + 2 * s.wb * nr + 2 * nr * nr * p
+        flops += nr * (2 * p + 1) + 2 * nr * p + 2 * wb * nr + nr * nr + 2 * nr * nr * p
     return flops
 
 
-def step_flops(s: KernelSizes) -> int:
-    """FLOPs of controller_step's Γ algebra: g, Γg, W̄Γ, and Γ̇ = −2YᵀY on the upper triangle."""
-    p, nr = s.p, s.nr
-    return _stage_flops(s, False) + nr * p * (p + 1) + nr * p
+def step_flops(s: KernelSizes, executed: bool = False) -> int:
+    """FLOPs of controller_step's Γ algebra: g, Γg, W̄Γ and Γ̇ = −2YᵀY on the upper triangle.
+    ``executed``: as the kernel's loops run them (whole tiles, padded rows), for the counted
+    cross-check; otherwise the upper triangle exactly (the floor)."""
+    return _stage(s, False) + _syrk(s, s.nr, executed)
 
 
-def sim_step_flops(s: KernelSizes) -> int:
+def sim_step_flops(s: KernelSizes, executed: bool = False) -> int:
     """FLOPs of one RK4 sim_step outside the CasADi functions (the module docstring's count)."""
     p, nr, ns = s.p, s.nr, s.p + s.nj + 1
-    stages = _stage_flops(s, False) + 3 * _stage_flops(s, True)
-    sdot = 4 * (2 * s.wb + 4 * p + 2 * nr)
-    points = 2 * 3 * ns + 5 * ns
-    final = 4 * nr * p * (p + 1) + p * (p + 1) // 2 + 4 * nr * p
-    return stages + sdot + points + final
+    sdot = 4 * p + 2 * s.wb + 3 * nr
+    stages = 4 * (_stage(s, False) + sdot) + 3 * (_stage(s, True) - _stage(s, False))
+    points = 3 * 2 * ns + 8 * ns + 4 * nr + 3          # stage points, RK4 sum, weights
+    return stages + points + _syrk(s, 4 * nr, executed) + p * (p + 1) // 2
+
+
+def saturation_flops(s: KernelSizes) -> int:
+    """What a saturated control adds at a stage (the scale, u and W3 rescaled)."""
+    return 1 + s.nj + s.w3
 
 
 def dense_step_flops(s: KernelSizes) -> int:
     """controller_step's FLOPs with Γ̇ formed in full (2NR·p², no symmetry): the count of the
     kernel before it used symmetry, kept for comparison."""
-    return _stage_flops(s, False) + 2 * s.nr * s.p * s.p
+    return _stage(s, False) + 2 * s.nr * s.p * s.p
 
 
 # --- the FMA peak ---------------------------------------------------------------------------
@@ -148,7 +174,9 @@ def fma_peak(build: Path, batches: int, quick: bool) -> tuple[list[float], int, 
     src = build / "vsgen_bench_fma.c"
     src.write_text(FMA_C)
     exe = build / "vsgen_bench_fma"
-    flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
+    # the kernel's flags; -std=c99 turns off contraction of a * b + c, so ask for it: this
+    # program measures fused multiply-adds (the kernel asks for them through C99's fma)
+    flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")] + ["-ffp-contract=fast"]
     cmd = [compiler(), *flags, str(src), "-o", str(exe)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:

@@ -11,7 +11,7 @@
 #define NR 8
 #define NPTS 4
 #define NJ 6                                 /* joints */
-#define PP (((P + 7) / 8) * 8)                  /* p padded to whole blocks of 8 */
+#define PP 120                                 /* p padded to whole tiles: a multiple of 24 */
 #define TJ 3                                    /* columns of a rank-k tile (8 rows) */
 /* a * b + c as one fused multiply-add where the target has it in hardware (C99 sets
  * FP_FAST_FMA then), else the plain expression (a software fma would be slower) */
@@ -137,15 +137,15 @@ static void tile(double T[TJ][8], const double* restrict A, const double* restri
 }
 
 /* out = B + A' Y over K rows (B = Gamma, or zero when B is NULL): the upper triangle in tiles,
- * each entry mirrored to the lower one, so that out is exactly symmetric. The last columns
- * (fewer than TJ) go entry by entry. */
+ * each entry mirrored to the lower one, so that out is exactly symmetric. Rows of A and Y are
+ * padded with zeros to PP, a multiple of both tile sides, so that every tile is whole. */
 static void syrk_upper(double* out, const double* B, const double* A, const double* Y, int K) {
   double T[TJ][8];
-  int ib, jb, ii, jj, r;
-  for (jb = 0; jb + TJ <= P; jb += TJ)
-    for (ib = 0; ib < jb + TJ; ib += 8) {
+  int ib, jb, ii, jj;
+  for (jb = 0; jb < P; jb += TJ)
+    for (ib = 0; ib < jb + TJ && ib < P; ib += 8) {
       tile(T, A + jb, Y + ib, K);
-      for (jj = 0; jj < TJ; ++jj) {
+      for (jj = 0; jj < TJ && jb + jj < P; ++jj) {
         const int j = jb + jj;
         for (ii = 0; ii < 8 && ib + ii <= j; ++ii) {
           const long lo = (long)j * P + ib + ii;
@@ -154,15 +154,6 @@ static void syrk_upper(double* out, const double* B, const double* A, const doub
           out[(long)(ib + ii) * P + j] = v;
         }
       }
-    }
-  for (; jb < P; ++jb)
-    for (ii = 0; ii <= jb; ++ii) {
-      const long lo = (long)jb * P + ii;
-      double acc = 0.0, v;
-      for (r = 0; r < K; ++r) acc = MADD(A[(long)r * PP + jb], Y[(long)r * PP + ii], acc);
-      v = B ? B[lo] + acc : acc;
-      out[lo] = v;
-      out[(long)ii * P + jb] = v;
     }
 }
 
@@ -466,14 +457,14 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
   return 0;
 }
 
-/* out = Gamma + sum_r c[r] Y[r,:]' Y[r,:] over the 4 NR stage rows (stride PP), exactly
- * symmetric; A (4 NR x PP) is scratch for diag(c) Y. */
+/* out = Gamma + sum_r c[r] Y[r,:]' Y[r,:] over the K stage rows (stride PP; 4 NR for RK4, NR
+ * for Euler), exactly symmetric; A (K x PP) is scratch for diag(c) Y. */
 static void sym_update(double* out, const double* Gamma, const double* Y, const double* c,
-                       double* A) {
+                       int K, double* A) {
   int r, j;
-  for (r = 0; r < 4 * NR; ++r)
+  for (r = 0; r < K; ++r)
     for (j = 0; j < PP; ++j) A[(long)r * PP + j] = c[r] * Y[(long)r * PP + j];
-  syrk_upper(out, Gamma, A, Y, 4 * NR);
+  syrk_upper(out, Gamma, A, Y, K);
 }
 
 int vsgen_fixed_camera_rhs(const double* x, const double* params, double* x_dot, double* info,
@@ -521,9 +512,7 @@ int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt
     stage_point(xs, x0, dt, k1);
     scatter_small(x_next, xs);
     for (r = 0; r < NR; ++r) c[r] = -2.0 * dt;
-    for (r = NR; r < 4 * NR; ++r) c[r] = 0.0;
-    memset(Ys + YB, 0, sizeof(double) * 3 * YB);
-    sym_update(x_next + ST_GAMMA, Gamma, Ys, c, work + W_A);
+    sym_update(x_next + ST_GAMMA, Gamma, Ys, c, NR, work + W_A);
     return 0;
   }
   stage_point(xs, x0, 0.5 * dt, k1);
@@ -542,7 +531,7 @@ int vsgen_fixed_camera_sim_step(const double* x, const double* params, double dt
     c[NR + r] = c[2 * NR + r] = -2.0 * dt / 3.0;
     c[3 * NR + r] = -dt / 3.0;
   }
-  sym_update(x_next + ST_GAMMA, Gamma, Ys, c, work + W_A);
+  sym_update(x_next + ST_GAMMA, Gamma, Ys, c, 4 * NR, work + W_A);
   return 0;
 }
 
