@@ -211,7 +211,7 @@ def _run_sections(b: Bench, only: list[str]) -> None:
                 runner(b)
             else:                          # a section added as a Bench method
                 getattr(b, section)()
-        except Exception as exc:  # noqa: BLE001 - one failing section must not hide the others
+        except Exception as exc:
             b.notes.append(f"section {section} failed: {type(exc).__name__}: {exc}")
             _log(f"section {section} failed: {exc}")
 

@@ -207,3 +207,6 @@ def step(b: Bench) -> None:
     for key, samples in interleaved(samplers, b.batches).items():
         b.record(key, samples, notes[key])
     _ratios(b)
+    # the kernel against the machine's floor (needs this run's c_step/c_core/c_sim_step), N = 12, 16
+    from vsgen.studies.bench_kernel import kernel_figures
+    kernel_figures(b)
