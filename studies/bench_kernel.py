@@ -207,7 +207,7 @@ def _state_inputs(be: Any, path: Path, steps: int) -> None:
     p_d, _ = be.pixels(s.A_bar, s.R_c, s.p_c, x_p, R, x)
     loop = be.closed_loop(s.A_bar, s.R_c, s.p_c, x_p, s.dh, p_d, 1e-4, 11.0, 0.05, 1.0, theta=th)
     st = loop.initial_state(s.q0, be.theta(s.A_bar_hat, s.R_c_hat, s.p_c_hat, x_p_hat),
-                            1e-6 * np.eye(be.p))
+                            1e-6 * np.eye(be.n_params))
     for _ in range(steps):
         st, _info = loop.step(st, 1e-3)
     q = st.q

@@ -87,7 +87,7 @@ def test_euler_step_matches_the_plain_euler_step(name, cfg):
     G0 = np.diag(sim.gamma0_diag)
     st = {k: lp.initial_state(np.asarray(s.q0, float), sim.theta_hat0.copy(), G0)
           for k, lp in loops.items()}
-    p = c.p
+    p = c.n_params
     for _ in range(10):
         for k in st:
             st[k], _info = loops[k].step(st[k], float(s.integrator.dt), method="euler")
