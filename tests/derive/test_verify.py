@@ -78,11 +78,13 @@ def test_cli_json_exit_code_and_keys(cli_run, rows):
     assert {r["configuration"] for r in rows} == set(CONFIG_NAMES)
 
 
+@pytest.mark.integration
 def test_every_check_passes(rows):
     failed = [(r["configuration"], r["identity"], r["method"]) for r in rows if not r["passed"]]
     assert not failed
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_every_identity_proved_and_checked(rows, idents, name):
     """Each identity that must hold has a passing symbolic proof and a passing numeric check."""
@@ -100,6 +102,7 @@ def test_every_identity_proved_and_checked(rows, idents, name):
                 assert r["residual"] <= verify.NUMERIC_TOL, r
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_finite_difference_row(rows, name):
     (r,) = find(rows, name, "against finite differences", "finite difference")
@@ -114,6 +117,7 @@ def _refuted(r, erratum):
     assert r["residual"] > verify.REFUTED, r
 
 
+@pytest.mark.integration
 def test_erratum1_printed_rate_refuted(rows):
     for part in ("(10) as printed, base-frame J_r", "(10) as printed, EE-frame J_e", "(14) as printed"):
         (r,) = find(rows, "camera_in_hand", part, "numeric")
@@ -125,6 +129,7 @@ def test_erratum1_printed_rate_refuted(rows):
             assert r["passed"] and r["expected"] == "holds"
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum2_printed_38_refuted(rows, name):
     (r,) = find(rows, name, "(38) as printed", "numeric")
@@ -161,12 +166,14 @@ def test_erratum2_printed_38_refuted_for_every_point(models, name):
     assert np.all(worst_printed > verify.REFUTED), worst_printed
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum3_printed_52_refuted(rows, name):
     (r,) = find(rows, name, "Ā_e1 in every block", "numeric")
     _refuted(r, 3)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum4_B1_and_Pi_of_57_hold(rows, name):
     """(18) is what "(19)" means; Π = (B1 + ½E1C1)J_r of (57) holds."""
@@ -176,12 +183,14 @@ def test_erratum4_B1_and_Pi_of_57_hold(rows, name):
         assert all(r["passed"] and r["expected"] == "holds" for r in hits)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum6_W3_zero_columns_row(rows, name):
     (r,) = find(rows, name, "W3 uses 117 of p = 120 entries", "structural")
     assert r["expected"] == "fails (erratum 6)" and r["passed"] and r["residual"] == 3
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum7_lyapunov_row(rows, name):
     (r,) = find(rows, name, "dV/dt = ", "numeric")
@@ -231,6 +240,7 @@ def test_erratum7_alpha_max_z_suffices(models, name):
                 assert Vdot <= -k * np.sum((Ph.T @ e) ** 2) + 1e-9 * scale
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum8_rank_rows(rows, name):
     (r,) = find(rows, name, "rank ∫W̄ᵀW̄ = 119 of 120", "numeric")
@@ -279,6 +289,7 @@ def _measured_block() -> tuple[str, list[tuple[str, str, str, str]]]:
     return body, [tuple(x.strip() for x in ln) for ln in lines]
 
 
+@pytest.mark.integration
 def test_errata_numbers_match_verify(rows):
     """Every number ERRATA.md quotes in its measured block comes from today's verify: refuted
     residuals (≥ 1e-3) to 3 significant digits, round-off residuals to their order of magnitude;
@@ -298,6 +309,7 @@ def test_errata_numbers_match_verify(rows):
         assert quoted in body, f"{quoted} ({ident}, {cfg}) is listed but not quoted in ERRATA.md"
 
 
+@pytest.mark.integration
 def test_errata_check_catches_a_stale_number(rows, tmp_path, monkeypatch):
     """Mutation: a stale residual (the 1.77 of an older verify) must fail the comparison."""
     text = ERRATA.read_text(encoding="utf-8").replace(
@@ -310,6 +322,7 @@ def test_errata_check_catches_a_stale_number(rows, tmp_path, monkeypatch):
         test_errata_numbers_match_verify(rows)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", CONFIG_NAMES)
 def test_erratum9_sign_branch_rows(rows, name):
     hits = find(rows, name, "Θ → −Θ")

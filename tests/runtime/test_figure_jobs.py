@@ -14,6 +14,8 @@ from vsgen.runtime.io.output import PARTIAL_MARKER, TMP_PREFIX
 from vsgen.runtime.io.plots import FIGURES
 from vsgen.runtime.io.simulate_cli import simulate_main
 
+pytestmark = pytest.mark.integration   # draws every figure, in a forked child too
+
 RUN = ["S1", "--T", "0.05", "--quiet", "--backend", "numpy"]
 two_cores = pytest.mark.skipif(figure_jobs._usable_cores() < 2 or not hasattr(os, "fork"),
                                reason="the child process needs two usable cores and fork")

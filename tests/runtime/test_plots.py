@@ -53,6 +53,7 @@ def _check_png(p: Path) -> None:
     assert img[..., :3].std() > 0.01, f"{p.name} looks blank"
 
 
+@pytest.mark.integration
 def test_all_figures_written_and_readable(tmp_path: Path) -> None:
     paths = write_figures(synthetic(), INFO, tmp_path / "figs")
     assert {p.name for p in paths} == ALL
@@ -63,6 +64,7 @@ def test_all_figures_written_and_readable(tmp_path: Path) -> None:
     assert plt.get_fignums() == []
 
 
+@pytest.mark.integration
 def test_missing_optional_keys_are_skipped(tmp_path: Path) -> None:
     traj = {k: v for k, v in synthetic().items() if k not in ("p_hat", "z_hat", "V")}
     info = {k: v for k, v in INFO.items() if k != "events"}
@@ -116,6 +118,7 @@ def test_image_plane_keeps_focus_when_diverging() -> None:
         plt.close(ax.figure)
 
 
+@pytest.mark.integration
 def test_long_run_is_decimated_and_fast(tmp_path: Path) -> None:
     tr = synthetic(T=12_000, t_end=60.0)
     ax = image_plane_axes(tr, INFO)
@@ -138,6 +141,7 @@ def test_rms_pixel_error() -> None:
     assert np.allclose(rms_pixel_error(e), [np.sqrt(25 / 2), np.sqrt(2.0)])
 
 
+@pytest.mark.integration
 def test_errors_axis_is_log_with_thresholds(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     seen = {}
     real_save = plots.save
