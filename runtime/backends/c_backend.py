@@ -22,6 +22,14 @@ def _ptr(a: Array) -> Any:
     return a.ctypes.data_as(DP)
 
 
+
+def method_code(methods: dict[str, Any], method: str) -> int:
+    """The C code of an integration method of the manifest's table (BackendError if unknown)."""
+    if method not in methods:
+        raise BackendError(f"integration method '{method}' is not known; allowed: "
+                           f"{', '.join(sorted(methods))}")
+    return int(methods[method])
+
 class _CFunction:
     """One CasADi-generated C function with its buffers."""
 
@@ -225,10 +233,7 @@ class CClosedLoop:
         return ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
 
     def _method(self, method: str) -> int:
-        if method not in self.methods:
-            raise BackendError(f"integration method '{method}' is not known; allowed: "
-                               f"{', '.join(sorted(self.methods))}")
-        return int(self.methods[method])
+        return method_code(self.methods, method)
 
     def _check(self, entry: str, status: int) -> None:
         """BackendError naming the kernel entry point and the stage that failed."""

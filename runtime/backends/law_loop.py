@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Arm, Array, BackendError, chain_inputs
-from .c_backend import KernelLayout, layout_hash
+from .c_backend import KernelLayout, layout_hash, method_code
 from .closed_loop import METHODS, project
 
 __all__ = ["LawOptions", "LawState", "CLawLoop", "PythonLawLoop", "law_loop"]
@@ -293,10 +293,7 @@ class CLawLoop(_Common):
         self._rhs.argtypes = [VP, VP, VP, VP, VP, VP]
 
     def _method(self, method: str) -> int:
-        if method not in self.methods:
-            raise BackendError(f"integration method '{method}' is not known; allowed: "
-                               f"{', '.join(sorted(self.methods))}")
-        return int(self.methods[method])
+        return method_code(self.methods, method)
 
     def _check(self, entry: str, status: int) -> None:
         if status != 0:
