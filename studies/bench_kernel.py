@@ -261,7 +261,8 @@ def kernel_figures(bench: Bench) -> None:
             bench.record(f"{key}_floor_us", [floor],
                          f"{fl} FLOP at {peak:.3g} GFLOP/s + {cores} x c_core_us")
             bench.ratio(f"{key}_floor_ratio", f"{key}_us", f"{key}_floor_us")
-    for n in (12, 16):
+    # --quick is a smoke test: N = 5 runs the same code path without deriving the large trees
+    for n in (5,) if bench.quick else (12, 16):
         _log(f"kernel: one RK4 step at N = {n} (derives and compiles the code once)")
         try:
             samples, at_n = sim_step_at(n, bench)

@@ -71,11 +71,22 @@ def test_ctrl_c_while_drawing_stops_the_child_and_keeps_the_folder_marked(tmp_pa
         real(*a, **k)
         raise KeyboardInterrupt
     monkeypatch.setattr(figure_jobs, "_here", interrupted)
+    forked: list[int] = []
+    real_fork = os.fork
+
+    def fork() -> int:
+        pid = real_fork()
+        if pid:
+            forked.append(pid)
+        return pid
+    monkeypatch.setattr(figure_jobs.os, "fork", fork)
     rc, _, err = run_cli([*RUN, "--out", str(tmp_path / "run")])
     part = tmp_path / "run.partial"
     assert rc == 130 and "interrupted" in err
     assert (part / PARTIAL_MARKER).is_file() and not (tmp_path / "run").exists()
     _complete_pngs(part)                                  # whatever is there is whole
     assert not [p for p in part.iterdir() if p.name.startswith(TMP_PREFIX)]
-    with pytest.raises(ChildProcessError):                # the child was waited for
-        os.waitpid(-1, os.WNOHANG)
+    assert forked
+    for pid in forked:                                    # the child was waited for (other
+        with pytest.raises(ChildProcessError):            # tests' children may still live)
+            os.waitpid(pid, os.WNOHANG)

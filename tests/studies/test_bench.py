@@ -48,6 +48,9 @@ def test_quick_json_has_every_figure(quick) -> None:
     assert _positive_finite(d.get("sweep_runs_per_min")), d["notes"]
     assert not any("sweep" in n for n in d["notes"]), d["notes"]
     assert "sim_extrapolated" in d
+    # the kernel's floors, and the large-N step (N = 5 in a quick run: same code, small tree)
+    assert all(_positive_finite(d.get(k)) for k in ("fma_gflops", "c_step_floor_ratio",
+                                                     "c_sim_step_floor_ratio", "sim_step_N5_us")), d["notes"]
 
 
 def test_quick_spread_and_machine(quick) -> None:
