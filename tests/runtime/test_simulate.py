@@ -653,7 +653,7 @@ def test_real_sigint_leaves_a_marked_partial_folder(tmp_path):
     deadline = time.monotonic() + 120
     while not part.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.5)  # the run has started: the folder is made just before it
+    time.sleep(2.0)  # the run has started (the folder is made just before it); a few chunks done
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
