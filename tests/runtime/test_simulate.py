@@ -646,9 +646,13 @@ def test_real_sigint_leaves_a_marked_partial_folder(tmp_path):
     import signal
     import time
     out = tmp_path / "sig"
+    # A process started with SIGINT ignored (a background job of a non-interactive shell, as
+    # scripts start them) passes SIG_IGN on, and Python then keeps ignoring Ctrl-C: give the
+    # child the default disposition, as a terminal's foreground job has.
     proc = subprocess.Popen([sys.executable, "-m", "vsgen.cli", "simulate", "S1",
                              "--T", "60", "--out", str(out), "--no-figures", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     part = tmp_path / "sig.partial"
     deadline = time.monotonic() + 120
     while not part.exists() and proc.poll() is None and time.monotonic() < deadline:
