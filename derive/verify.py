@@ -20,7 +20,8 @@ from .identities import Identity, identities
 from .model import Model
 from .robot import N_JOINTS, PUMA560, dh_chain, random_chain
 from .robot import functions as robot_functions
-from .sampling import Evaluator, sample_state
+from .sampling import sample_state
+from .verify_eval import FastEvaluator
 from .verify_laws import law_identities
 
 NUMERIC_TOL = 1e-10
@@ -74,11 +75,13 @@ def _expected(ident: Identity) -> str:
     return f"fails (erratum {ident.erratum})"
 
 
-def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "symengine") -> list[CheckResult]:
+def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "symengine",
+                ev: FastEvaluator | None = None) -> list[CheckResult]:
     """Symbolic and numeric checks of every identity of one configuration."""
-    ev = Evaluator(m)
+    ev = ev or FastEvaluator(m)
     rng = np.random.default_rng(seed)
     states = [sample_state(m, ev, rng) for _ in range(n_states)]
+    vectors = np.array([st["vector"] for st in states])
     out = []
     for ident in identities(m) + law_identities(m):   # the paper's, then the laws'
         exp = _expected(ident)
@@ -86,10 +89,10 @@ def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "syme
             ok = prove(ident, engine)
             out.append(CheckResult(ident.identity, ident.equation, m.config.name,
                                    f"symbolic proof ({engine})", 0.0 if ok else float("nan"), ok, exp))
-        lhs = se.DenseMatrix(len(ident.lhs), 1, ident.lhs)
-        rhs = se.DenseMatrix(len(ident.rhs), 1, [se.sympify(v) for v in ident.rhs])
-        worst = max(relative_residual(ev(lhs, st), ev(rhs, st)) if any(v != 0 for v in ident.lhs)
-                    else float(np.max(np.abs(ev(lhs, st)))) for st in states)
+        lhs = ev.many(ident.lhs, vectors)               # every state at once
+        rhs = ev.many([se.sympify(v) for v in ident.rhs], vectors)
+        worst = max(relative_residual(a, b) if any(v != 0 for v in ident.lhs)
+                    else float(np.max(np.abs(a))) for a, b in zip(lhs, rhs, strict=True))
         ok = worst <= NUMERIC_TOL if ident.holds else worst > REFUTED
         out.append(CheckResult(ident.identity, ident.equation, m.config.name,
                                f"numeric, {n_states} random states", worst, ok, exp))
@@ -97,7 +100,7 @@ def check_model(m: Model, n_states: int = 50, seed: int = 0, engine: str = "syme
     return out
 
 
-def structural_checks(m: Model, ev: Evaluator, states: list[dict[str, Any]],
+def structural_checks(m: Model, ev: FastEvaluator, states: list[dict[str, Any]],
                       rng: np.random.Generator) -> list[CheckResult]:
     """Counts, the Lyapunov derivative and the excitation conditions: errata 6, 7 and 8."""
     cfg, par, n = m.config.name, m.param, m.n_points
@@ -110,17 +113,20 @@ def structural_checks(m: Model, ev: Evaluator, states: list[dict[str, Any]],
                            float(len(zero_cols)), ok, "fails (erratum 6)"))
 
     # Lyapunov derivative along (27), (44) without projection, (48): erratum 7
-    Wbar, W3 = se.DenseMatrix(m.Wbar), se.DenseMatrix(m.W3)
     Pi_hat = m.Pi_nu_of(se.DenseMatrix(m.p, 1, list(m.theta_hat)))
     worst, k = 0.0, 0.3
-    for st in states[:20]:
-        Wb = ev(Wbar, st).reshape(2 * n, m.p)
-        Ph = ev(Pi_hat, st).reshape(2 * n, 6)
-        e = st["p"] - st["p_d"]
+    sts = states[:20]
+    vectors = np.array([st["vector"] for st in sts])      # each matrix at every state at once
+    Wbs = ev.many(m.Wbar, vectors).reshape(-1, 2 * n, m.p)
+    Phs = ev.many(Pi_hat, vectors).reshape(-1, 2 * n, 6)
+    p_hats = ev.many(list(m.s.p_hat), vectors)
+    us = [-k * Ph.T @ (st["p"] - st["p_d"]) for Ph, st in zip(Phs, sts, strict=True)]
+    W3us = ev.many(m.W3, np.array([_set_nu(st["vector"], ev, m, u) for st, u
+                                   in zip(sts, us, strict=True)])).reshape(-1, 2 * n, m.p)
+    for st, Wb, Ph, W3u, p_hat in zip(sts, Wbs, Phs, W3us, p_hats, strict=True):
+        e = st["p"] - st["p_d"]                 # W3u: ν = J_r u; J_r = I here without loss
         tt = st["theta"] - st["theta_hat"]
-        u = -k * Ph.T @ e                       # ν = J_r u; J_r = I here without loss
-        W3u = ev(W3, {"vector": _set_nu(st["vector"], ev, m, u)}).reshape(2 * n, m.p)
-        p_tilde = st["p"] - ev(se.DenseMatrix(2 * n, 1, list(m.s.p_hat)), st)
+        p_tilde = st["p"] - p_hat
         alpha = 1.5 * np.max(np.abs(st["z"]))
         Pi_u = W3u @ st["theta"]
         Vdot = e @ Pi_u - tt @ (alpha * Wb.T @ p_tilde + W3u.T @ e) + np.sum((Wb @ tt) ** 2)
@@ -136,7 +142,7 @@ def structural_checks(m: Model, ev: Evaluator, states: list[dict[str, Any]],
     return out
 
 
-def identifiability_check(m: Model, ev: Evaluator, st0: dict[str, Any], rng: np.random.Generator,
+def identifiability_check(m: Model, ev: FastEvaluator, st0: dict[str, Any], rng: np.random.Generator,
                           n_poses: int = 60) -> CheckResult:
     """(51): ∫W̄ᵀW̄ at Θ̂ = Θ over ``n_poses`` random poses has rank p − 1, its null vector along Θ.
 
@@ -144,16 +150,15 @@ def identifiability_check(m: Model, ev: Evaluator, st0: dict[str, Any], rng: np.
     rank SᵀS = rank S, the column scaling is a congruence, and it avoids squaring a condition
     number that already reaches 1e7 (the Gram matrix would push the gap below round-off).
     """
-    n, Wbar = m.n_points, se.DenseMatrix(m.Wbar)
-    rows = []
+    n, vectors = m.n_points, []
     for _ in range(n_poses):
         st = sample_state(m, ev, rng, physical=st0["phys"])
         vec = st["vector"].copy()
         off = len(vec) - m.p
         vec[off:] = st["theta"]
         vec[off - 2 * n: off] = st["p"]
-        rows.append(ev(Wbar, {"vector": vec}).reshape(2 * n, m.p))
-    S = np.vstack(rows)
+        vectors.append(vec)
+    S = ev.many(m.Wbar, np.array(vectors)).reshape(-1, m.p)     # the poses' rows stacked
     scale = np.linalg.norm(S, axis=0)
     _, sv, Vt = np.linalg.svd(S / scale)
     rel = sv / sv[0]
@@ -167,7 +172,7 @@ def identifiability_check(m: Model, ev: Evaluator, st0: dict[str, Any], rng: np.
                        "fails (erratum 8)")
 
 
-def excitation_check(m: Model, ev: Evaluator, states: list[dict[str, Any]],
+def excitation_check(m: Model, ev: FastEvaluator, states: list[dict[str, Any]],
                      motion: str = "regulation") -> CheckResult:
     """(50) along a motion that stops: λmin of ∫Π̂Π̂ᵀ over a sliding window decays to 0.
 
@@ -185,7 +190,7 @@ def excitation_check(m: Model, ev: Evaluator, states: list[dict[str, Any]],
                        ratio, ratio < PE_DECAY, "fails (erratum 8)")
 
 
-def window_lambda_min(m: Model, ev: Evaluator, states: list[dict[str, Any]], motion: str = "regulation",
+def window_lambda_min(m: Model, ev: FastEvaluator, states: list[dict[str, Any]], motion: str = "regulation",
                       duration: float = 12.0, dt: float = 0.05) -> tuple[float, float]:
     """λmin of ∫Π̂Π̂ᵀ dt (scaled by its largest eigenvalue) over the first and last 1 s window."""
     st0 = next((s for s in states if np.min(s["z"]) > 0.1), states[0])
@@ -197,7 +202,7 @@ def window_lambda_min(m: Model, ev: Evaluator, states: list[dict[str, Any]], mot
     goal = sample_state(m, ev, np.random.default_rng(0), physical=phys, R_r=R_d, x_r=x_d,
                         nu=np.zeros(6))
     times = np.arange(0.0, duration + dt / 2, dt)
-    integrand = []
+    vectors = []
     for t in times:
         decay = np.exp(-t) if motion == "regulation" else 1.0
         wave = np.array([np.cos(4 * t), np.sin(5 * t), np.cos(3 * t)])
@@ -208,8 +213,8 @@ def window_lambda_min(m: Model, ev: Evaluator, states: list[dict[str, Any]], mot
         vec[idx["p_d"]: idx["p_d"] + 2 * n] = goal["p"]
         vec[-m.p:] = st0["theta_hat"]
         vec[idx["p_hat"]: idx["p_hat"] + 2 * n] = _p_hat(ev, vec, n)
-        P = ev(Pi_hat, {"vector": vec}).reshape(2 * n, 6)
-        integrand.append(P @ P.T)
+        vectors.append(vec)
+    integrand = [P @ P.T for P in ev.many(Pi_hat, np.array(vectors)).reshape(-1, 2 * n, 6)]
     per_window = int(round(1.0 / dt))
     lam = []
     for block in (integrand[:per_window], integrand[-per_window:]):
@@ -218,7 +223,7 @@ def window_lambda_min(m: Model, ev: Evaluator, states: list[dict[str, Any]], mot
     return lam[0], lam[1]
 
 
-def _p_hat(ev: Evaluator, vec: np.ndarray, n: int) -> np.ndarray:
+def _p_hat(ev: FastEvaluator, vec: np.ndarray, n: int) -> np.ndarray:
     st = {"vector": vec}
     out: np.ndarray = ev(ev.n_hat, st) / np.repeat(ev(ev.z_hat, st), 2)
     return out
@@ -235,7 +240,7 @@ def _expm_so3(w: np.ndarray) -> np.ndarray:
     return R
 
 
-def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndarray:
+def _set_nu(vec: np.ndarray, ev: FastEvaluator, m: Model, nu: np.ndarray) -> np.ndarray:
     v = vec.copy()
     i = ev.symbols.index(m.s.nu[0])
     v[i: i + 6] = nu
@@ -243,10 +248,11 @@ def _set_nu(vec: np.ndarray, ev: Evaluator, m: Model, nu: np.ndarray) -> np.ndar
 
 
 def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
-                            n_joints: int = N_JOINTS) -> CheckResult:
+                            n_joints: int = N_JOINTS,
+                            ev: FastEvaluator | None = None) -> CheckResult:
     """Πu = W3Θ against a 5-point finite difference of Zė + ½Że along q̇ = u, through the
     generated chain kinematics: a PUMA 560 for 6 joints, else a random chain of ``n_joints``."""
-    ev = Evaluator(m)
+    ev = ev or FastEvaluator(m)
     rng = np.random.default_rng(seed)
     f = robot_functions(n_joints)
     if n_joints == 6:
@@ -255,8 +261,8 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
         arm, what = random_chain(n_joints, np.random.default_rng(seed + 1)), f"random {n_joints}-joint chain"
     dh = [arm[k] for k in ("pre", "post", "offset")]
     n = m.n_points
-    W3 = se.DenseMatrix(m.W3)
-    worst, done = 0.0, 0
+    sides: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    done = 0
     while done < n_configs:
         st = sample_state(m, ev, rng)
         phys, p_d = st["phys"], st["p_d"]
@@ -285,8 +291,10 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
         vec = s0["vector"]
         i_pd = ev.symbols.index(m.s.p_d[0])
         vec[i_pd: i_pd + 2 * n] = p_d
-        rhs = ev(W3, s0).reshape(2 * n, m.p) @ s0["theta"]
-        worst = max(worst, relative_residual(lhs, rhs))
+        sides.append((lhs, vec, s0["theta"]))
+    W3s = ev.many(m.W3, np.array([v for _, v, _ in sides])).reshape(-1, 2 * n, m.p)
+    worst = max(relative_residual(lhs, W3 @ theta)
+                for (lhs, _, theta), W3 in zip(sides, W3s, strict=True))
     return CheckResult("Π u = W3 Θ against finite differences of Zė + ½Że along q̇ = u",
                        "(20), (21)", m.config.name, f"finite difference, {what}, {n_configs} configurations",
                        worst, worst <= FD_TOL, "holds")
@@ -301,8 +309,9 @@ def run(configurations: list[str] | None = None, n_points: int = 4, n_states: in
     results: list[CheckResult] = []
     for name in configurations or list(CONFIGURATIONS):
         m = Model(CONFIGURATIONS[name], n_points)
-        results += check_model(m, n_states=n_states, engine=engine)
-        results.append(finite_difference_check(m, n_joints=n_joints))
+        ev = FastEvaluator(m)                     # its compiled expressions serve every check
+        results += check_model(m, n_states=n_states, engine=engine, ev=ev)
+        results.append(finite_difference_check(m, n_joints=n_joints, ev=ev))
     return results, time.perf_counter() - t0
 
 

@@ -7,7 +7,8 @@ proves and checks (:class:`~vsgen.derive.identities.Identity`):
 * ``prediction_on_ray``: p̂(cΘ) = p for any c ≠ 0 (36): the prediction-error term αW̄ᵀp̃ of
   (44) vanishes on the ray, the scale is not identifiable (here c = 3);
 * ``gauge_tangent``: the scale-fixed rate (I − Θ̂Θ̂ᵀ/Θ̂ᵀΘ̂) v is orthogonal to Θ̂, so |Θ̂| is
-  constant along it (v = W3ᵀe here; any v works).
+  constant along it (checked numerically with v = W3ᵀe; proved for any v, a vector of free
+  symbols).
 """
 from __future__ import annotations
 
@@ -50,6 +51,11 @@ def law_identities(m: Model) -> list[Identity]:
     # Θ̂ᵀ · b(I − Θ̂Θ̂ᵀ/b)v = b Θ̂ᵀv − (Θ̂ᵀv) Θ̂ᵀΘ̂, two sides evaluated separately
     lhs_g = sum((th[j] * b * v[j] for j in range(m.p)), se.Integer(0))
     rhs_g = a * sum((th[j] * th[j] for j in range(m.p)), se.Integer(0))
+    # proved for a v of independent symbols w: a polynomial identity in (Θ̂, w) holds for
+    # every substitution w = W3ᵀe (expanding with W3ᵀe itself in it gave the same 0, slowly)
+    w = [se.Symbol(f"gauge_w{j}") for j in range(m.p)]
+    lhs_w = sum((th[j] * b * w[j] for j in range(m.p)), se.Integer(0))
+    rhs_w = sum((th[j] * w[j] for j in range(m.p)), se.Integer(0)) * b
     out.append(Identity("gauge_tangent", "Θ̂ᵀ(I − Θ̂Θ̂ᵀ/Θ̂ᵀΘ̂)W3ᵀe = 0: |Θ̂| constant",
-                        "(44), docs/laws.md", [lhs_g], [rhs_g], [se.expand(lhs_g - rhs_g)]))
+                        "(44), docs/laws.md", [lhs_g], [rhs_g], [se.expand(lhs_w - rhs_w)]))
     return out

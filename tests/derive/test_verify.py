@@ -21,6 +21,7 @@ from vsgen.derive.geometry import CONFIGURATIONS
 from vsgen.derive.identities import identities
 from vsgen.derive.model import Model
 from vsgen.derive.sampling import Evaluator, sample_state
+from vsgen.derive.verify_eval import FastEvaluator
 
 CONFIG_NAMES = list(CONFIGURATIONS)
 KEYS = {"identity", "equation", "configuration", "method", "residual", "passed"}
@@ -255,7 +256,7 @@ def test_erratum8_rank_rows(rows, name):
 def sampled(models):
     out = {}
     for name, m in models.items():
-        ev = Evaluator(m)
+        ev = FastEvaluator(m)
         rng = np.random.default_rng(0)
         out[name] = (m, ev, [sample_state(m, ev, rng) for _ in range(5)], rng)
     return out
