@@ -13,7 +13,6 @@ to at most ``MAX_POINTS`` samples; each PNG is written atomically.
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
@@ -23,6 +22,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from vsgen.runtime.io.figure_jobs import run_info
 from vsgen.runtime.io.figures import geometry, signals
 from vsgen.runtime.io.figures.base import (
     DPI,
@@ -155,17 +155,6 @@ def write_figures(traj: Mapping[str, np.ndarray], info: Mapping[str, Any],
     out.mkdir(parents=True, exist_ok=True)
     figs = build_figures(traj, info, _scenario_of(info, out), names)
     return [save(fig, out / f"{name}.png") for name, fig in figs.items()]
-
-
-def run_info(result: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """(trajectory, info) of a SimResult, as :func:`write_figures` takes them."""
-    s = result.scenario
-    traj = dict(result.trajectory)
-    if "V" in traj and not any(math.isfinite(v) for v in np.asarray(traj["V"]).tolist()):
-        traj.pop("V")
-    info = {"p_d": s.p_d, "width": s.width, "height": s.height, "events": result.events,
-            "title": f"{s.name} {result.law}", "scenario": s}
-    return traj, info
 
 
 def result_figures(result: Any) -> dict[str, Figure]:

@@ -175,24 +175,35 @@ def format_summary(summary: dict[str, Any], folder: Path | None = None,
     return "\n".join(lines)
 
 
-def write_run(rf: RunFolder, result: SimResult, figures: bool = True) -> list[str]:
-    """Write trajectory.npz, summary.json, scenario.json and the figures into ``rf``.
+def write_run(rf: RunFolder, result: SimResult, figures: bool = True,
+              drawer: Any = None) -> list[str]:
+    """Write trajectory.npz, summary.json, scenario.json and the figures into ``rf``; the
+    figures by ``drawer`` (a :class:`~vsgen.runtime.io.figure_jobs.Drawer` started before the
+    run: it draws while the other files are written) or else here.
 
     Returns problems that did not stop the writing (a figure that failed: the folder is then
     marked partial by the caller)."""
+    from vsgen.runtime.io import figure_jobs  # matplotlib only where the figures are drawn
     problems: list[str] = []
-    rf.write_npz("trajectory.npz", **result.trajectory)
-    rf.write_json("summary.json", result.summary)
-    d = result.scenario.to_dict()
-    d["controller"]["law"] = result.law
-    from vsgen import __version__  # read once, from the installed metadata
-    d[RUN_KEY] = {"backend": result.backend, "controller": result.law, "vsgen": __version__,
-                  "status": result.status}
-    rf.write_json("scenario.json", d)
-    if figures and result.trajectory["t"].size:
-        from vsgen.runtime.io.figure_jobs import draw  # matplotlib only when drawing
-        from vsgen.runtime.io.plots import run_info
-        problems += draw(*run_info(result), rf.partial_path)
+    drawing = figures and bool(result.trajectory["t"].size)
+    try:
+        if drawing and drawer is not None:
+            drawer.start(*figure_jobs.run_info(result), rf.partial_path)
+        rf.write_npz("trajectory.npz", **result.trajectory)
+        rf.write_json("summary.json", result.summary)
+        d = result.scenario.to_dict()
+        d["controller"]["law"] = result.law
+        from vsgen import __version__  # read once, from the installed metadata
+        d[RUN_KEY] = {"backend": result.backend, "controller": result.law, "vsgen": __version__,
+                      "status": result.status}
+        rf.write_json("scenario.json", d)
+        if drawing:
+            problems += (drawer.finish() if drawer is not None else
+                         figure_jobs.draw(*figure_jobs.run_info(result), rf.partial_path))
+    except BaseException:
+        if drawer is not None:
+            drawer.close()          # stopped and waited for before the folder is finalised
+        raise
     return problems
 
 
@@ -205,12 +216,13 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
         return code or 0
     args, rf, sim = ready
     progress = not args.quiet and bool(getattr(sys.stderr, "isatty", lambda: False)())
+    drawer = None
     if not args.no_figures:
-        from vsgen.runtime.io.figure_jobs import preload
-        preload()           # matplotlib is imported while the run goes on
+        from vsgen.runtime.io.figure_jobs import Drawer
+        drawer = Drawer(sim.scenario.configuration)   # imports matplotlib during the run
     with sigterm_stops() as term:
         try:
-            result, problems = _run_into(rf, sim, progress, term, figures=not args.no_figures)
+            result, problems = _run_into(rf, sim, progress, term, drawer)
         except KeyboardInterrupt:
             err.write(f"vsgen simulate: interrupted while writing; partial results in "
                       f"{rf.partial_path}\n")
@@ -220,6 +232,9 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
                 else ""
             err.write(f"vsgen simulate: {e}{kept}\n")
             return 2
+        finally:
+            if drawer is not None:
+                drawer.close()
     location = rf.location
     if args.quiet:
         out.write(f"{result.status}: rms {_fmt(result.summary['rms_final'], ' px')} -> "
@@ -261,11 +276,12 @@ def _prepare(args: argparse.Namespace) -> tuple[argparse.Namespace, RunFolder, S
 
 
 def _run_into(rf: RunFolder, sim: Simulation, progress: bool, term: Any,
-              figures: bool) -> tuple[SimResult, list[str]]:
-    """Run ``sim`` and write it into ``rf``; an interrupted run is marked partial."""
+              drawer: Any) -> tuple[SimResult, list[str]]:
+    """Run ``sim`` and write it into ``rf`` (the figures by ``drawer``, none without); an
+    interrupted run is marked partial."""
     with rf:
         result = sim.run(progress=progress, stop_event=term)
-        problems = write_run(rf, result, figures=figures)
+        problems = write_run(rf, result, figures=drawer is not None, drawer=drawer)
         if result.status == "interrupted":
             who = "SIGTERM" if term.received else "the user (Ctrl-C)"
             rf.mark_partial(f"interrupted by {who} at t = {result.summary['t_end']:.3f} s "

@@ -86,3 +86,22 @@ def test_geometry_figures_for_both_configurations() -> None:
         assert ax3.get_xlabel() == "x [m]"
         v_ax, w_ax = figs["camera_velocity"].axes
         assert v_ax.get_ylabel() == "linear [m/s]" and w_ax.get_ylabel() == "angular [rad/s]"
+
+
+@pytest.mark.parametrize("arm", ["puma560", "ur5", "panda"])
+def test_batched_kinematics_are_fkine_and_jacob0_per_sample(arm: str) -> None:
+    from vsgen.runtime.model.kinematics import fkine
+    from vsgen.runtime.scenario.arm import arm_by_name
+    from vsgen.runtime.sim.verdicts import as_chain
+    chain = as_chain(arm_by_name(arm)[0])
+    q = np.random.default_rng(5).uniform(-np.pi, np.pi, (7, chain.n))
+    R, x, J = geometry.kinematics(chain, q)
+    assert R.shape == (7, 3, 3) and x.shape == (7, 3) and J.shape == (7, 6, chain.n)
+    for k, qk in enumerate(q):
+        R_k, x_k = fkine(qk, chain)
+        assert np.allclose(R[k], R_k, atol=1e-13) and np.allclose(x[k], x_k, atol=1e-13)
+        assert np.allclose(J[k], jacob0(qk, chain), atol=1e-13)
+    # mutation: one joint angle off moves the tool and the Jacobian
+    q2 = q.copy()
+    q2[:, 1] += 1e-3
+    assert not np.allclose(geometry.kinematics(chain, q2)[2], J, atol=1e-6)

@@ -29,7 +29,7 @@ from vsgen.runtime.io.figures.base import (
     titled,
 )
 from vsgen.runtime.model.camera import camera_frame
-from vsgen.runtime.model.kinematics import fkine, fkine_all, jacob0
+from vsgen.runtime.model.kinematics import Chain, fkine_all
 from vsgen.runtime.sim.verdicts import as_chain
 
 __all__ = ["camera_velocity_figure", "camera_path_figure", "conditioning_figure",
@@ -39,16 +39,37 @@ GEOMETRY_SAMPLES = 400
 CONDITION_SAMPLES = 150
 
 
+def kinematics(arm: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tool rotations R_r (k, 3, 3), positions x_r (k, 3) and base-frame Jacobians (k, 6, n)
+    at the k rows of ``q``: :func:`~vsgen.runtime.model.kinematics.fkine` and
+    :func:`~vsgen.runtime.model.kinematics.jacob0` for every sample at once."""
+    q = np.asarray(q, dtype=float).reshape(-1, arm.n)
+    k = q.shape[0]
+    T = np.broadcast_to(np.eye(4), (k, 4, 4))
+    z, o = np.empty((k, arm.n, 3)), np.empty((k, arm.n, 3))
+    Rz = np.zeros((k, 4, 4))
+    Rz[:, 2, 2] = Rz[:, 3, 3] = 1.0
+    for j in range(arm.n):
+        T = T @ arm.pre[j]
+        z[:, j], o[:, j] = T[:, :3, 2], T[:, :3, 3]      # joint j turns about this z
+        c, s = np.cos(q[:, j] + arm.offset[j]), np.sin(q[:, j] + arm.offset[j])
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -s, s, c
+        T = T @ Rz @ arm.post[j]
+    x = T[:, :3, 3]
+    J = np.concatenate([np.cross(z, x[:, None, :] - o), z], axis=2).transpose(0, 2, 1)
+    return T[:, :3, :3], x, J
+
+
 def camera_poses(scenario: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Base→camera rotations (n, 3, 3) and camera centres in the base frame (n, 3)."""
-    rots, centres = [], []
-    arm = as_chain(scenario.dh)
-    for qk in q:
-        R_cam, c = camera_frame(scenario.configuration, scenario.R_c, scenario.p_c,
-                                *fkine(qk, arm))
-        rots.append(R_cam)
-        centres.append(c)
-    return np.array(rots), np.array(centres)
+    R_r, x_r, _ = kinematics(as_chain(scenario.dh), q)
+    Rc, pc = np.asarray(scenario.R_c, float), np.asarray(scenario.p_c, float).reshape(3)
+    if scenario.configuration == "camera_in_hand":          # camera_frame, every sample
+        return Rc @ R_r.transpose(0, 2, 1), x_r - R_r @ pc
+    frames = [camera_frame(scenario.configuration, Rc, pc, R, x) for R, x in zip(R_r, x_r,
+                                                                                  strict=True)]
+    return (np.array([f[0] for f in frames]).reshape(-1, 3, 3),
+            np.array([f[1] for f in frames]).reshape(-1, 3))
 
 
 def camera_twist(scenario: Any, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,20 +78,15 @@ def camera_twist(scenario: Any, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarra
     Camera-in-hand: the camera centre's velocity v + ω × (−R_r p_c) and ω, rotated by R_c R_rᵀ.
     Fixed camera: the end effector's v and ω rotated by R_c (the camera itself is still)."""
     Rc, pc = np.asarray(scenario.R_c, float), np.asarray(scenario.p_c, float).reshape(3)
-    vs, ws = [], []
-    arm = as_chain(scenario.dh)
-    for qk, uk in zip(q, u, strict=False):
-        R_r, _ = fkine(qk, arm)
-        tw = jacob0(qk, arm) @ uk
-        v, w = tw[:3], tw[3:]
-        if scenario.configuration == "camera_in_hand":
-            R = Rc @ R_r.T
-            vs.append(R @ (v + np.cross(w, -R_r @ pc)))
-        else:
-            R = Rc
-            vs.append(R @ v)
-        ws.append(R @ w)
-    return np.array(vs), np.array(ws)
+    R_r, _, J = kinematics(as_chain(scenario.dh), q)
+    tw = np.einsum("kij,kj->ki", J, np.asarray(u, dtype=float))
+    v, w = tw[:, :3], tw[:, 3:]
+    if scenario.configuration == "camera_in_hand":
+        R = Rc @ R_r.transpose(0, 2, 1)
+        v = v + np.cross(w, -(R_r @ pc))
+    else:
+        R = np.broadcast_to(Rc, R_r.shape)
+    return np.einsum("kij,kj->ki", R, v), np.einsum("kij,kj->ki", R, w)
 
 
 def camera_velocity_figure(d: Mapping[str, Any], info: Mapping[str, Any],
@@ -125,10 +141,8 @@ def camera_path_figure(d: Mapping[str, Any], info: Mapping[str, Any],
         path = camera_poses(scenario, q)[1]
         pts = [X]
     else:
-        arm = as_chain(scenario.dh)
-        ee = [fkine(qk, arm) for qk in q]
-        path = np.array([x for _, x in ee])
-        pts = [ee[k][0] @ X + ee[k][1][:, None] for k in (0, -1)]
+        R_r, path, _ = kinematics(as_chain(scenario.dh), q)
+        pts = [R_r[k] @ X + path[k][:, None] for k in (0, -1)]
     fig = new_figure(7.6, 6.4)
     ax = fig.add_subplot(projection="3d")
     cols = colours(X.shape[1])
@@ -164,27 +178,29 @@ def camera_path_figure(d: Mapping[str, Any], info: Mapping[str, Any],
     return fig
 
 
-def _cond(M: np.ndarray) -> float:
-    s = np.linalg.svd(np.asarray(M, float), compute_uv=False)
-    return float(s[0] / s[-1]) if s[-1] > 0 and np.isfinite(s).all() else np.inf
+def _conds(Ms: list[np.ndarray]) -> np.ndarray:
+    """σ_max/σ_min of each matrix (inf where σ_min is 0 or a value is not finite), the
+    singular values in one call."""
+    with np.errstate(all="ignore"):
+        s = np.linalg.svd(np.asarray(Ms, float), compute_uv=False)
+    ok = (s[:, -1] > 0) & np.isfinite(s).all(axis=1)
+    return np.where(ok, s[:, 0] / np.where(ok, s[:, -1], 1.0), np.inf)
 
 
-def _conditions(d: Mapping[str, Any], scenario: Any, idx: np.ndarray) -> dict[str, np.ndarray]:
-    from vsgen.runtime.backends import load_backend  # numpy route, no compiler
-    be = load_backend(scenario.configuration, backend="numpy")
+def _conditions(d: Mapping[str, Any], scenario: Any, idx: np.ndarray,
+                be: Any = None) -> dict[str, np.ndarray]:
+    if be is None:
+        from vsgen.runtime.backends import load_backend  # numpy route, no compiler
+        be = load_backend(scenario.configuration, backend="numpy")
     s = scenario
     theta = np.asarray(be.theta(s.A_bar, s.R_c, s.p_c, s.x_p), float)
-    out: dict[str, list[float]] = {"Pi_hat": [], "Pi": [], "J_r": []}
-    arm = as_chain(s.dh)
-    for k in idx:
-        R_r, x_r = fkine(d["q"][k], arm)
-        J = jacob0(d["q"][k], arm)
-        p = d["p"][k]
-        out["J_r"].append(_cond(J))
-        out["Pi"].append(_cond(be.Pi(R_r, x_r, J, p, s.p_d, theta)))
-        if d["theta_hat"] is not None:
-            out["Pi_hat"].append(_cond(be.Pi(R_r, x_r, J, p, s.p_d, d["theta_hat"][k])))
-    return {k: np.array(v) for k, v in out.items() if v}
+    R_r, x_r, J = kinematics(as_chain(s.dh), d["q"][idx])
+    out = {"J_r": list(J)}
+    out["Pi"] = [be.Pi(R_r[i], x_r[i], J[i], d["p"][k], s.p_d, theta) for i, k in enumerate(idx)]
+    if d["theta_hat"] is not None:
+        out["Pi_hat"] = [be.Pi(R_r[i], x_r[i], J[i], d["p"][k], s.p_d, d["theta_hat"][k])
+                         for i, k in enumerate(idx)]
+    return {k: _conds(out[k]) for k in ("Pi_hat", "Pi", "J_r") if k in out}
 
 
 def conditioning_figure(d: Mapping[str, Any], info: Mapping[str, Any],
@@ -194,7 +210,7 @@ def conditioning_figure(d: Mapping[str, Any], info: Mapping[str, Any],
         return None
     idx = decimate_indices(d["t"].size, CONDITION_SAMPLES)
     with np.errstate(all="ignore"):
-        conds = _conditions(d, scenario, idx)
+        conds = _conditions(d, scenario, idx, info.get("numpy_backend"))
     fig = new_figure()
     ax = time_axes(fig.add_subplot(), titled(info, "conditioning"),
                    r"condition number $\sigma_{max}/\sigma_{min}$")
