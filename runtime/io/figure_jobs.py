@@ -6,7 +6,12 @@
   run (:meth:`Drawer.start`, from a thread: the command meanwhile writes its other files), it
   forks once more and the two processes draw half the figures each (:func:`draw`);
   :meth:`Drawer.finish` waits for them and returns their problems.
-* without a second core or ``fork``, the figures are drawn in this process (:func:`draw`).
+* without a second core, or on a system other than Linux, the figures are drawn in this
+  process (:func:`draw`), matplotlib imported by a thread during the run (:func:`preload`).
+  The design forks a process that has imported numpy and the compiled backend and does not
+  exec: safe on Linux, not on macOS (system frameworks are not fork-safe, which is why Python
+  defaults to spawn there) nor possible on Windows, so :func:`forking` says yes on Linux only.
+  ``VSGEN_FIGURE_PROCESS=0`` turns the figure process off anywhere.
 
 The run folder's guarantees do not change: the folder stays ``<out>.partial`` with its
 ``PARTIAL`` marker until the caller has every file, a figure that failed in either process is
@@ -14,7 +19,9 @@ a problem the caller marks the folder partial for, and on Ctrl-C or an error her
 processes are stopped (SIGINT: a half-written PNG is removed) and waited for before the error
 goes on. The figure process has a process group of its own, so a Ctrl-C at the terminal
 reaches the command only (which still draws the figures of an interrupted run, then stops);
-the command stops the drawing with SIGINT, and SIGTERM ends a figure process at once.
+the command stops the drawing with SIGINT, and SIGTERM ends a figure process at once. Each
+figure process asks the kernel for SIGKILL when its parent dies (``PR_SET_PDEATHSIG``), so a
+command killed with SIGKILL leaves no figure process behind either.
 """
 from __future__ import annotations
 
@@ -26,6 +33,7 @@ import math
 import os
 import pickle
 import signal
+import sys
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -33,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Drawer", "preload", "draw", "run_info", "CHILD_FIGURES"]
+__all__ = ["Drawer", "preload", "draw", "run_info", "forking", "CHILD_FIGURES"]
 
 # the second drawing process's share: about half of the drawing time of an S1 run
 CHILD_FIGURES = ("camera_velocity", "camera_path_3d", "conditioning", "depths", "joint_rates")
@@ -68,8 +76,24 @@ def _usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _forking() -> bool:
-    return _usable_cores() >= 2 and hasattr(os, "fork")
+def forking() -> bool:
+    """Whether the figures are drawn by forked processes: Linux (fork without exec is safe
+    there), two usable cores, and ``VSGEN_FIGURE_PROCESS`` not ``0``; else in the command."""
+    return (sys.platform.startswith("linux") and hasattr(os, "fork") and _usable_cores() >= 2
+            and os.environ.get("VSGEN_FIGURE_PROCESS", "1").strip() != "0")
+
+
+_PR_SET_PDEATHSIG = 1   # <linux/prctl.h>
+
+
+def _die_with_parent(parent: int) -> None:
+    """In a forked child: SIGKILL when ``parent`` dies (Linux prctl), and exit now if it
+    already has (the request only covers a death after it)."""
+    with contextlib.suppress(Exception):
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _child(traj: Mapping[str, Any], info: Mapping[str, Any], out: Path,
@@ -119,11 +143,13 @@ def draw(traj: Mapping[str, Any], info: Mapping[str, Any], out: Path) -> list[st
     """Write every figure of the run into ``out`` (this process and a forked child, half
     each, where there are two cores); the problems (none: an empty list)."""
     from vsgen.runtime.io.plots import FIGURES
-    if not _forking():
+    if not forking():
         return _here(traj, info, out, FIGURES)
     r, w = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:                                      # pragma: no cover (the child)
+        _die_with_parent(parent)
         os.close(r)
         _child(traj, info, out, CHILD_FIGURES, w)
     os.close(w)
@@ -200,13 +226,15 @@ class Drawer:
         self.pid: int | None = None
         self._job: tuple[Mapping[str, Any], Mapping[str, Any], Path] | None = None
         self._sender: threading.Thread | None = None
-        if not _forking():
+        if not forking():
             preload()
             return
         job_r, self._job_w = os.pipe()
         self._res_r, res_w = os.pipe()
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:                                  # pragma: no cover (the child)
+            _die_with_parent(parent)
             os.close(self._job_w)
             os.close(self._res_r)
             _serve(job_r, res_w, configuration)

@@ -19,7 +19,6 @@ import math
 import os
 import re
 import shutil
-import tempfile
 import traceback
 import uuid
 from collections.abc import Iterator, Mapping
@@ -116,18 +115,21 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"cannot store a {type(obj).__name__} as JSON")
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
 
 @contextlib.contextmanager
 def atomic_target(path: os.PathLike[str] | str) -> Iterator[BinaryIO]:
-    """Open a temporary file beside ``path``; on success fsync and ``os.replace`` it onto ``path``."""
+    """Open a temporary file beside ``path``; on success fsync and ``os.replace`` it onto ``path``.
+
+    The temporary name is chosen before the file is made, so that a Ctrl-C arriving just after
+    it is created (as ``tempfile.mkstemp`` would return) still removes it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    # a random name (122 bits: never another writer's), O_EXCL, the umask applied (an ordinary
+    # file, as the result should be)
+    tmp = path.parent / f"{TMP_PREFIX}{path.name}.{uuid.uuid4().hex}"
     try:
-        os.chmod(tmp, 0o666 & ~_UMASK)          # mkstemp makes 0600; results are ordinary files
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+                     | getattr(os, "O_CLOEXEC", 0), 0o666)
         with os.fdopen(fd, "wb") as fh:
             yield fh
             fh.flush()

@@ -6,8 +6,13 @@ with the numpy backend.)"""
 from __future__ import annotations
 
 import io
+import json
 import os
+import signal
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 from PIL import Image
@@ -20,8 +25,8 @@ from vsgen.runtime.io.simulate_cli import simulate_main
 pytestmark = pytest.mark.integration   # draws every figure, in a forked child too
 
 RUN = ["S1", "--T", "0.05", "--quiet", "--backend", "numpy"]
-two_cores = pytest.mark.skipif(figure_jobs._usable_cores() < 2 or not hasattr(os, "fork"),
-                               reason="the child process needs two usable cores and fork")
+two_cores = pytest.mark.skipif(not figure_jobs.forking(),
+                               reason="the figure process needs Linux and two usable cores")
 
 
 def run_cli(argv):
@@ -149,3 +154,130 @@ def test_one_core_draws_every_figure_here(tmp_path, monkeypatch) -> None:
     assert rc == 0, err
     assert not forks
     assert _complete_pngs(tmp_path / "run") == set(FIGURES)
+
+
+def test_the_figure_process_is_linux_only_and_can_be_turned_off(monkeypatch) -> None:
+    monkeypatch.setattr(figure_jobs, "_usable_cores", lambda: 2)
+    monkeypatch.setattr(figure_jobs.sys, "platform", "linux")
+    monkeypatch.delenv("VSGEN_FIGURE_PROCESS", raising=False)
+    assert figure_jobs.forking()
+    monkeypatch.setenv("VSGEN_FIGURE_PROCESS", "0")
+    assert not figure_jobs.forking()
+    monkeypatch.delenv("VSGEN_FIGURE_PROCESS")
+    for system in ("darwin", "win32"):         # spawn/forkserver systems: drawn in the command
+        monkeypatch.setattr(figure_jobs.sys, "platform", system)
+        assert not figure_jobs.forking()
+
+
+def test_macos_draws_every_figure_in_the_command(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(figure_jobs.sys, "platform", "darwin")
+    forks: list[int] = []
+    monkeypatch.setattr(figure_jobs.os, "fork", lambda: forks.append(1) or os.getpid())
+    rc, _, err = run_cli([*RUN, "--out", str(tmp_path / "run")])
+    assert rc == 0, err
+    assert not forks
+    assert _complete_pngs(tmp_path / "run") == set(FIGURES)
+
+
+# --- real signals to a command-line run that draws its figures (Linux: /proc) --------------
+
+def _children(pid: int) -> set[int]:
+    try:
+        return {int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()}
+    except OSError:
+        return set()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait_for(what: str, cond, proc, seconds: float = 120.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not cond():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
+def _long_run(tmp_path) -> tuple[subprocess.Popen[str], Path, set[int]]:
+    """A 600 s run of the command with figures; once it integrates: (process, .partial, the
+    figure process)."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "vsgen", "simulate", "S1", "--T", "600",
+                             "--quiet", "--out", str(out)], cwd=tmp_path,     # C: it integrates
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = tmp_path / "run.partial"
+    _wait_for("the run never created its folder", (part / PARTIAL_MARKER).exists, proc)
+    kids = _children(proc.pid)
+    assert len(kids) == 1, kids                          # the figure process, forked already
+    time.sleep(2.0)                      # let it integrate a little (chunks of 100 steps)
+    return proc, part, kids
+
+
+@two_cores
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_during_the_run_draws_the_partial_run_and_leaves_no_process(tmp_path, sig,
+                                                                             code) -> None:
+    proc, part, kids = _long_run(tmp_path)
+    proc.send_signal(sig)                    # SIGINT: as a Ctrl-C reaches the command's group
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == code, err
+    assert "interrupted" in (part / PARTIAL_MARKER).read_text()
+    summary = json.loads((part / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["t_end"] < 600
+    assert "errors" in _complete_pngs(part)               # the figures of what ran, whole
+    assert not [p for p in part.iterdir() if p.name.startswith(TMP_PREFIX)]
+    assert not [k for k in kids if _alive(k)]
+
+
+@two_cores
+def test_kill_9_while_drawing_leaves_no_figure_process(tmp_path) -> None:
+    proc, part, kids = _long_run(tmp_path)
+    proc.send_signal(signal.SIGTERM)                     # the run stops, the drawing starts
+    drawers: set[int] = set()
+
+    def drawing() -> bool:
+        drawers.update(kids, *(_children(k) for k in kids))
+        return len(drawers) > len(kids) and any(p.suffix == ".png" or p.name.startswith(TMP_PREFIX)
+                                                for p in part.iterdir())
+    _wait_for("the figure processes never drew", drawing, proc)
+    proc.kill()
+    proc.communicate(timeout=60)
+    deadline = time.monotonic() + 30
+    while [k for k in drawers if _alive(k)] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [k for k in drawers if _alive(k)]          # they died with the command
+    assert len(list(part.glob("*.png"))) < len(FIGURES)   # killed, not left to finish
+
+
+@two_cores
+def test_two_runs_at_once_draw_into_their_own_folders(tmp_path) -> None:
+    cmd = [sys.executable, "-m", "vsgen", "simulate", *RUN]
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], results
+    runs = sorted((tmp_path / "runs").iterdir())
+    assert len(runs) == 2 and not any(r.name.endswith(".partial") for r in runs)
+    for r in runs:
+        assert _complete_pngs(r) == set(FIGURES) and not (r / PARTIAL_MARKER).exists()
+
+
+def test_ctrl_c_just_after_a_png_file_is_made_leaves_no_temporary_file(tmp_path, monkeypatch) -> None:
+    """A Ctrl-C that lands as the temporary file is created (where ``tempfile.mkstemp`` would
+    still be returning it) is removed with it."""
+    from vsgen.runtime.io import output
+    real_open = os.open
+
+    def made_then_interrupted(*a, **k):
+        os.close(real_open(*a, **k))
+        raise KeyboardInterrupt
+    monkeypatch.setattr(output.os, "open", made_then_interrupted)
+    with pytest.raises(KeyboardInterrupt), output.atomic_target(tmp_path / "f.png") as fh:
+        fh.write(b"never")
+    assert list(tmp_path.iterdir()) == []
