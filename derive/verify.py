@@ -270,9 +270,7 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
 
         def pixels(t: float) -> tuple[np.ndarray, np.ndarray]:
             R, x = f["fkine"](q0 + t * u, *dh)
-            s = sample_state(m, ev, rng, physical=phys, R_r=np.array(R), x_r=np.array(x).ravel(),
-                             nu=np.zeros(6))
-            return s["p"], s["z"]
+            return _pose_pixels(m, ev, rng, phys, np.array(R), np.array(x).ravel())
 
         p0, z0 = pixels(0.0)
         if np.min(z0) < 0.3:        # points in front of the camera, away from the centre
@@ -298,6 +296,20 @@ def finite_difference_check(m: Model, n_configs: int = 20, seed: int = 1,
     return CheckResult("Π u = W3 Θ against finite differences of Zė + ½Że along q̇ = u",
                        "(20), (21)", m.config.name, f"finite difference, {what}, {n_configs} configurations",
                        worst, worst <= FD_TOL, "holds")
+
+
+def _pose_pixels(m: Model, ev: FastEvaluator, rng: np.random.Generator, phys: dict[str, Any],
+                 R_r: np.ndarray, x_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels p and depths z at a pose: what ``sample_state(..., physical=phys, R_r=R_r,
+    x_r=x_r, nu=0)`` returns as ``p`` and ``z``, the same evaluations of the same vector,
+    without its estimate; its two draws (p_d, then the noise of Θ̂) are made all the same,
+    so that the random stream, and every later state, stay as they were."""
+    state = {"vector": ev.vector({**phys, "R_r": R_r, "x_r": x_r, "nu": np.zeros(6)})}
+    z = ev(ev.z, state)
+    p = ev(ev.numerators, state) / np.repeat(z, 2)
+    rng.uniform(0, 640, 2 * m.n_points)
+    rng.normal(size=len(ev.theta))
+    return p, z
 
 
 def run(configurations: list[str] | None = None, n_points: int = 4, n_states: int = 50,

@@ -470,3 +470,18 @@ def test_require_all_raises_verification_error_naming_the_failures():
     with pytest.raises(VerificationError, match=r"bad row \(27\).*residual 0\.5") as e:
         require_all([ok, bad])
     assert e.value.exit_code == 1 and "ok row" not in str(e.value)
+
+
+def test_pose_pixels_are_sample_states_and_keep_the_random_stream(models):
+    """The finite-difference check's pixels: those of sample_state at the pose, bit for bit,
+    with the same draws (every later configuration of the check stays the same)."""
+    from vsgen.derive.sampling import random_rotation
+    m = models["camera_in_hand"]
+    ev = FastEvaluator(m)
+    st = sample_state(m, ev, np.random.default_rng(0))
+    R, x = random_rotation(np.random.default_rng(1)), np.array([0.1, -0.2, 0.3])
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    s = sample_state(m, ev, a, physical=st["phys"], R_r=R, x_r=x, nu=np.zeros(6))
+    p, z = verify._pose_pixels(m, ev, b, st["phys"], R, x)
+    assert np.array_equal(p, s["p"]) and np.array_equal(z, s["z"])
+    assert a.random() == b.random()
