@@ -210,7 +210,10 @@ def _long_run(tmp_path) -> tuple[subprocess.Popen[str], Path, set[int]]:
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "vsgen", "simulate", "S1", "--T", "600",
                              "--quiet", "--out", str(out)], cwd=tmp_path,     # C: it integrates
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # SIGINT's default disposition, as a terminal's foreground job has
+                            # (a background job of a script inherits SIG_IGN)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     part = tmp_path / "run.partial"
     _wait_for("the run never created its folder", (part / PARTIAL_MARKER).exists, proc)
     kids = _children(proc.pid)
