@@ -202,7 +202,7 @@ def test_two_minutes_at_1khz_with_decimated_log(tmp_path):
 # ------------------------------------------------------------------ signals
 def _start_long_run(tmp_path, out):
     cmd = [sys.executable, "-m", "vsgen", "simulate", "S1", "--T", "600", "--quiet",
-           "--no-figures", "--backend", "numpy", "--out", str(out)]
+           "--no-figures", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     marker = out.with_name(out.name + ".partial") / PARTIAL_MARKER
@@ -211,7 +211,9 @@ def _start_long_run(tmp_path, out):
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, "the run never created its folder"
         time.sleep(0.05)
-    time.sleep(1.0)   # let it integrate a little
+    # the folder is made just before the run; on C a 100-step chunk takes well under a millisecond
+    # alone, so 2 s leave several logged chunks even when other work loads both cores
+    time.sleep(2.0)
     return proc, marker
 
 
