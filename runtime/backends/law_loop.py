@@ -19,7 +19,8 @@ from .base import Arm, Array, BackendError, chain_inputs
 from .c_backend import KernelLayout, layout_hash, method_code
 from .closed_loop import METHODS, project
 
-__all__ = ["LawOptions", "LawState", "CLawLoop", "PythonLawLoop", "law_loop"]
+__all__ = ["LawOptions", "LawState", "CLawLoop", "PythonLawLoop", "law_loop", "law_command",
+           "theta_rate", "recorded_estimate"]
 
 OPTION_VALUES = {"matrix": ("Pi", "L"), "estimator": ("frozen", "paper", "prediction", "history"),
                  "gauge": ("none", "norm")}
@@ -142,18 +143,7 @@ class PythonLawLoop(_Common):
         if o.excitation_s > 0 and t < o.excitation_s:
             w = 2 * np.pi * np.arange(1, self.n_joints + 1) / o.excitation_s
             return o.excitation_amplitude * w * np.cos(w * t), 1.0
-        u: Array
-        if o.switch_px > 0 and math.sqrt(float(e @ e) / (e.size // 2)) > o.switch_px:
-            u = -o.k_transpose * M.T @ e
-        else:
-            A = M.T @ M + o.mu * np.eye(M.shape[1])
-            try:
-                u = np.asarray(np.linalg.solve(A, -o.k * M.T @ e), float)
-            except np.linalg.LinAlgError:
-                raise BackendError("damped normal equations not positive definite") from None
-        umax = float(np.max(np.abs(u)))
-        scale = o.u_max / umax if o.u_max > 0 and umax > o.u_max else 1.0
-        return u * scale, scale
+        return law_command(M, e, o, e.size // 2)
 
     def rhs(self, x: Array) -> tuple[Array, dict[str, Any]]:
         be, o, p = self.be, self.opts, self.n_params
@@ -179,17 +169,10 @@ class PythonLawLoop(_Common):
                    pix: Array, e: Array, p_hat: Array, z_hat: Array) -> int:
         be, o, p, n = self.be, self.opts, self.n_params, self.n_joints + 1
         W3, Wbar = be.regressors(R, xr, J, u, pix, self.p_d, p_hat)
-        g = o.alpha * Wbar.T @ (pix - p_hat)
-        if o.estimator == "paper":
-            g = g + W3.T @ e
-        th, G = st.theta_hat, st.Gamma
-        if o.estimator == "history":
-            g = g - o.history_gain * st.H @ th
-        td = G @ g
+        G = st.Gamma
+        td, n_proj = theta_rate(o, W3, Wbar, e, pix - p_hat, st.theta_hat, G, st.H,
+                                be.depth_regressor(R, xr), z_hat)
         Y = Wbar @ G
-        n_proj = project(G, be.depth_regressor(R, xr), z_hat, o.epsilon, td)
-        if o.gauge == "norm":
-            td = td - (th @ td) / (th @ th) * th
         dx[n:n + p] = td
         dx[n + p:n + p + p * p] = (-2.0 * Y.T @ Y).ravel(order="F")
         if o.estimator == "history" and (o.history_s < 0 or st.t < o.history_s):
@@ -223,6 +206,41 @@ class PythonLawLoop(_Common):
         return new, info
 
     inverse_iterations = 200
+
+
+def law_command(M: Array, e: Array, o: LawOptions, n_points: int) -> tuple[Array, float]:
+    """The command of the laws outside an excitation phase: the transpose law −k_TMᵀe while
+    the RMS error over ``n_points`` features exceeds ``switch_px``, else the DLS step
+    −k(MᵀM + μI)⁻¹Mᵀe; then |u|∞ ≤ u_max by uniform scaling. Returns u and the scale."""
+    u: Array
+    if o.switch_px > 0 and math.sqrt(float(e @ e) / max(n_points, 1)) > o.switch_px:
+        u = -o.k_transpose * M.T @ e
+    else:
+        A = M.T @ M + o.mu * np.eye(M.shape[1])
+        try:
+            u = np.asarray(np.linalg.solve(A, -o.k * M.T @ e), float)
+        except np.linalg.LinAlgError:
+            raise BackendError("damped normal equations not positive definite") from None
+    umax = float(np.max(np.abs(u)))
+    scale = o.u_max / umax if o.u_max > 0 and umax > o.u_max else 1.0
+    return u * scale, scale
+
+
+def theta_rate(o: LawOptions, W3: Array, Wbar: Array, e: Array, p_tilde: Array, th: Array,
+               G: Array, H: Array, Zd: Array, z_hat: Array) -> tuple[Array, int]:
+    """Θ̂̇ of the estimator (not "frozen"): Γ(αW̄ᵀp̃ [+ W3ᵀe: paper] [− γ_hHΘ̂: history]),
+    projected so that W2Θ̂2i ≥ ε, then on the sphere's tangent with the norm gauge; returns
+    the rate and how many projections acted."""
+    g = o.alpha * Wbar.T @ p_tilde
+    if o.estimator == "paper":
+        g = g + W3.T @ e
+    if o.estimator == "history":
+        g = g - o.history_gain * H @ th
+    td = G @ g
+    n_proj = project(G, Zd, z_hat, o.epsilon, td)
+    if o.gauge == "norm":
+        td = td - (th @ td) / (th @ th) * th
+    return td, n_proj
 
 
 def recorded_estimate(H: Array, S: Array, theta_hat: Array, iterations: int) -> Array:

@@ -7,7 +7,9 @@ with Θ̂ frozen, moved by the paper's update law (44), (48)–(49), by its pred
 alone, or by that term plus recorded data (the history estimator); optionally |Θ̂| fixed (the
 scale gauge), an excitation phase at the start, and the transpose law far from the goal.
 Each registered name is one set of defaults; every option can be changed in ``[controller]``
-(see :mod:`.options`). The loop runs in the generated C on the C backend.
+(see :mod:`.options`). The ideal loop runs in the generated C on the C backend; with a sensing
+model (a camera rate, latency, noise) the camera-rate loop of
+:mod:`vsgen.runtime.backends.law_sampled` runs on the backend's functions.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from vsgen.runtime.laws.adaptive import AdaptiveLaw
 from vsgen.runtime.laws.base import Start, kernel_u_max
 from vsgen.runtime.laws.options import ALL_RECORDED, LAW_FIELDS, check_excitation
 from vsgen.runtime.laws.registry import register
+from vsgen.runtime.laws.sampled import sampled_loop
 from vsgen.runtime.scenario import Scenario
 
 __all__ = ["DampedLeastSquares", "GaugeFixed", "HistoryLaw", "ExcitedHistory", "HybridLaw"]
@@ -33,7 +36,6 @@ class DampedLeastSquares(AdaptiveLaw):
     title: ClassVar[str] = "damped least squares on Π̂, paper's update law"
     watch_v = False
     guards_sign_in_run = True
-    supports_sensing = False      # the sampled loop runs the paper's kernel only
     defaults: ClassVar[dict[str, Any]] = {
         "dls_gain": 2.0, "mu": 1.0, "matrix": "Pi", "estimator": "paper", "gauge": "none",
         "history_gain": 0.0, "history_s": 1.0, "excitation_amplitude": 0.0,
@@ -68,6 +70,8 @@ class DampedLeastSquares(AdaptiveLaw):
 
     def loop(self) -> Any:
         s = self.scenario
+        if s.sensing.active:
+            return sampled_loop(self, "dls", opts=self.law_options())
         return law_loop(self.be, (s.A_bar, s.R_c, s.p_c, s.x_p), s.dh, s.p_d, self.law_options())
 
     def initial_state(self, loop: Any) -> Any:
@@ -82,13 +86,16 @@ class DampedLeastSquares(AdaptiveLaw):
         return np.asarray(self.be.Pi(R_r, x_r, J, p, self.scenario.p_d, theta_hat), float)
 
     def stability(self) -> tuple[float, str]:
-        """k·max|eig(L M⁺_μ)|·dt at t = 0, with L the true image Jacobian (ė = L u)."""
+        """k·max|eig(L M⁺_μ)|·h at t = 0, with L the true image Jacobian (ė = L u), h the
+        integrator step (or the frame period with a camera rate)."""
         st, o = self.start, self.options()
         L = np.asarray(self.be.interaction(st.R_r, st.x_r, st.J, st.p0, st.theta), float)
         M = self._matrix(st.R_r, st.x_r, st.J, st.p0, st.theta_hat0)
         step = np.linalg.solve(M.T @ M + o["mu"] * np.eye(M.shape[1]), M.T)
-        number = float(o["dls_gain"]) * float(np.max(np.abs(np.linalg.eigvals(L @ step)))) * self.dt
-        return number, "k·max|eig(L (MᵀM+μI)⁻¹Mᵀ)|·dt"
+        number = float(o["dls_gain"]) * float(np.max(np.abs(np.linalg.eigvals(L @ step)))) \
+            * self.period
+        what = "k·max|eig(L (MᵀM+μI)⁻¹Mᵀ)|·"
+        return number, what + ("dt" if self.period == self.dt else "h (frame)")
 
     def goal_stability(self) -> float | None:
         return None

@@ -1,7 +1,8 @@
 """The camera-rate loop of a law when the scenario has a sensing model (``scenario.sensing``
 active): the adaptive law runs it in the generated C entry point on the C backend and on the
 backend's functions elsewhere; IBVS runs it on the backend's functions (its ideal loop is
-Python too). See :mod:`vsgen.runtime.backends.sampled`."""
+Python too), and so do the laws of :mod:`.dls` (command "dls"). See
+:mod:`vsgen.runtime.backends.sampled` and :mod:`vsgen.runtime.backends.law_sampled`."""
 from __future__ import annotations
 
 from typing import Any
@@ -14,10 +15,14 @@ __all__ = ["sampled_loop"]
 
 def sampled_loop(controller: Any, command: str, **options: Any) -> Any:
     """The sampled loop of ``controller`` (a :class:`~vsgen.runtime.laws.base.Controller`);
-    ``command``: "transpose" (u = −kΠ̂ᵀe) or "pseudo_inverse" (u = −λL⁺e)."""
+    ``command``: "transpose" (u = −kΠ̂ᵀe), "pseudo_inverse" (u = −λL⁺e) or "dls" (the laws of
+    :mod:`.dls`, ``options``: ``opts``, their :class:`~vsgen.runtime.backends.law_loop.LawOptions`)."""
     s, be, dt = controller.scenario, controller.be, controller.dt
     n_steps = max(1, round(s.integrator.T / dt))
     plan = make_plan(s, n_steps, dt)
+    if command == "dls":
+        from vsgen.runtime.backends.law_sampled import PythonLawSampledLoop
+        return PythonLawSampledLoop(be, s, plan, options["opts"])
     if command == "transpose" and getattr(be, "name", "") == "c":
         from vsgen.runtime.backends.c_sampled import CSampledLoop
         return CSampledLoop(be, s, plan, **options)

@@ -1,5 +1,6 @@
 """The laws beyond the paper's (runtime/laws/dls.py): their [controller] fields, validated when
-the scenario is read, and their loop on the numpy route (no compiler)."""
+the scenario is read, and their loop on the numpy route (no compiler); with a camera model
+they run the camera-rate loop (tests/runtime/test_law_sampled.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,6 +9,8 @@ import pytest
 from vsgen.runtime import laws
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends.law_loop import PythonLawLoop
+from vsgen.runtime.backends.law_sampled import PythonLawSampledLoop
+from vsgen.runtime.backends.sampled import SAMPLED_ROW_KEYS
 from vsgen.runtime.laws.options import LAW_FIELDS
 from vsgen.runtime.scenario import ScenarioError
 from vsgen.runtime.sim.simulation import Simulation
@@ -83,10 +86,13 @@ def test_the_numpy_loop_steps_the_dls_command_and_keeps_the_gauge():
 
 
 @pytest.mark.parametrize("law", ["dls", "dls_excite", "hybrid"])
-def test_an_ideal_loop_law_with_a_camera_model_is_refused_when_read(law):
-    camera = sc.load("S1_CAMERA")
-    assert camera.sensing.active
-    with pytest.raises(ScenarioError) as err:
-        sc.with_overrides(camera, {"controller.law": law})
-    assert err.value.field == "controller.law" and "adaptive" in str(err.value)
-    assert sc.with_overrides(camera, {"controller.law": "adaptive"}).controller.law == "adaptive"
+def test_a_law_with_a_camera_model_runs_the_camera_loop(law):
+    camera = sc.with_overrides(sc.load("S1_CAMERA"), {"controller.law": law})
+    assert camera.sensing.active and camera.controller.law == law
+    sim = Simulation(camera, "numpy")
+    loop = sim.controller.loop()
+    assert isinstance(loop, PythonLawSampledLoop) and not isinstance(loop, PythonLawLoop)
+    end, logs = loop.run(sim.controller.initial_state(loop), sim.dt, 40)
+    assert set(logs) == set(SAMPLED_ROW_KEYS)
+    assert np.array_equal(logs["u"][1], logs["u"][0])       # held: 30 Hz frames, dt = 1 ms
+    assert not np.array_equal(logs["p_meas"][0], logs["p"][0])   # noise and quantization

@@ -1,0 +1,214 @@
+"""The camera-rate loop of the laws beyond the paper's (:mod:`vsgen.runtime.laws.dls`), on a
+backend's functions (every route): the command and the estimator update once per frame, u is
+held between frames, the plant integrates q̇ = u at ``integrator.dt`` (exactly: u is constant
+over a step) and stops at its joint limits. Frames, latency, noise, the field of view and the
+limits are :mod:`~vsgen.runtime.backends.sampling`'s, as for the paper's law
+(:mod:`~vsgen.runtime.backends.sampled`); the mathematics of the command and of Θ̂̇ are the
+ideal loop's (:func:`~vsgen.runtime.backends.law_loop.law_command`,
+:func:`~vsgen.runtime.backends.law_loop.theta_rate`).
+
+Discretisation over a frame of hold h at time t (the continuous laws: docs/laws.md):
+  * command: the DLS step (or the transpose law above ``switch_px``) at the frame's measured
+    pixels and joint reading, saturated, then scaled into the joint-rate limits;
+  * excitation (t < T_e): u = (q_e(min(t + h, T_e)) − q_e(t))/h with q_e(t) = a sin(2πjt/T_e):
+    the designed motion is followed exactly at the frames, and the arm is back at q(0) at the
+    first frame at or after T_e;
+  * Θ̂ (paper, prediction, history): one explicit Euler step Θ̂⁺ = Θ̂ + h·Θ̂̇ of the projected
+    rate; with the norm gauge the step is on the tangent and Θ̂⁺ is then scaled back to |Θ̂|
+    (the retraction onto the sphere: the gauge holds exactly, not to O(h²));
+  * Γ exactly: Γ⁺ = (Γ⁻¹ + 2hW̄ᵀW̄)⁻¹ by the matrix-inversion lemma
+    (:func:`~vsgen.runtime.backends.sampled.exact_gamma_update`), W̄ held over the frame;
+  * H (history): H⁺ = H + h_r W̄(p_m)ᵀW̄(p_m), the recorded rows of the frame weighted by its
+    recorded time h_r = min(h, t_s − t) (h with ``history_s = "all"``); at the frame whose hold
+    contains t_s (t < t_s ≤ t + h) Θ̂⁺ is replaced by the recorded-data estimate of H⁺
+    (:func:`~vsgen.runtime.backends.law_loop.recorded_estimate`), as the ideal loop does at
+    the step that crosses t_s.
+The identification terms (p̂ and W̄ of the prediction error, the recorded W̄(p_m), the depth
+projection) pair the frame's pixels with the joint reading taken when the image was (the step
+max(k − L, 0) of the latency, a ring of past q): W̄(p)Θ = 0 holds for pixels and pose of one
+instant. The command, W3 and the logged p̂, ẑ use the current joint reading. A feature outside
+the image (``on_fov_exit = "continue"``) drops out: its rows of M, e, W3, W̄, p̃ and of the
+recorded data are zero. Rows logged: :data:`~vsgen.runtime.backends.sampled.SAMPLED_ROW_KEYS`
+(v_theta NaN: these laws have no Lyapunov function).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .law_loop import LawOptions, LawState, law_command, recorded_estimate, theta_rate
+from .sampled import SAMPLED_ROW_KEYS, exact_gamma_update, initial_aux
+from .sampling import AUX, N_JOINTS, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
+
+__all__ = ["LawSampledState", "PythonLawSampledLoop", "excitation_command"]
+
+Array = NDArray[np.float64]
+
+
+class LawSampledState(LawState):
+    """The laws' state x = [q, t, Θ̂, Γ, H] plus the camera loop's ``aux``
+    (:data:`~vsgen.runtime.backends.sampling.AUX`) and ``q_hist``, the joint positions of the
+    last L + 1 steps (the ring of the pixel history)."""
+
+    def __init__(self, x: Array, n_joints: int, n_params: int, aux: Array, q_hist: Array) -> None:
+        super().__init__(x, n_joints, n_params)
+        self.aux, self.q_hist = aux, q_hist
+
+    def copy(self) -> LawSampledState:
+        return LawSampledState(self.x.copy(), self.n_joints, self.n_params, self.aux.copy(),
+                               self.q_hist.copy())
+
+
+def excitation_command(o: LawOptions, t: float, h: float, n_joints: int) -> Array:
+    """The held rate that moves the arm from q_e(t) to q_e(min(t + h, T_e)) over h."""
+    w = 2 * np.pi * np.arange(1, n_joints + 1) / o.excitation_s
+    end = min(t + h, o.excitation_s)
+    out: Array = o.excitation_amplitude * (np.sin(w * end) - np.sin(w * t)) / h
+    return out
+
+
+class PythonLawSampledLoop:
+    """The laws' camera-rate loop (module docstring) on the backend ``be``."""
+
+    inverse_iterations = 200
+
+    def __init__(self, be: Any, scenario: Any, plan: SamplingPlan, opts: LawOptions) -> None:
+        s = scenario
+        self.be, self.plan, self.opts = be, plan, opts
+        self.truth = (s.A_bar, s.R_c, s.p_c, s.x_p)
+        self.dh, self.p_d, self.n = s.dh, np.asarray(s.p_d, float), s.n_points
+        self.n_params, self.off = be.n_params, aux_offsets(self.n)
+
+    def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike, Gamma0: ArrayLike
+                      ) -> LawSampledState:
+        base = LawState.initial(q0, theta_hat0, Gamma0)
+        q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
+        return LawSampledState(base.x, N_JOINTS, base.n_params, initial_aux(self.plan, self.n),
+                               q_hist)
+
+    # ------------------------------------------------------------ one frame
+    def _frame(self, st: LawSampledState, q: Array, frame: int) -> None:
+        """Process frame ``frame``: measure, command, update the estimate (in place)."""
+        be, plan, o, off, aux = self.be, self.plan, self.opts, self.off, st.aux
+        k, L, NR = int(aux[AUX["k"]]), plan.latency_steps, 2 * self.n
+        src = max(k - L, 0) % (L + 1)
+        pm = measure(aux[off["hist"] + src * NR:off["hist"] + (src + 1) * NR], plan, frame)
+        vis = visible(pm, plan)
+        rows = np.repeat(vis, 2)
+        p_use = np.where(rows, pm, self.p_d)
+        noise = plan.joint_noise[frame]
+        R, xr = be.fkine(q + noise, self.dh)
+        J = be.jacob0(q + noise, self.dh)
+        th, t, h = st.theta_hat.copy(), st.t, float(plan.hold_s[frame])
+        u, scale = self._command(R, xr, J, p_use, rows, th, t, h)
+        p_hat, z_hat = be.predict(R, xr, th)
+        n_proj = 0
+        if o.estimator != "frozen":
+            capture = (R, xr, J) if L == 0 else self._pose(st.q_hist[src] + noise)
+            n_proj = self._estimate(st, (R, xr, J), capture, u, p_use, rows, th, t, h)
+        aux[AUX["u"]:AUX["u"] + N_JOINTS] = u
+        aux[AUX["scale"]], aux[AUX["n_proj"]] = scale, n_proj
+        aux[AUX["n_visible"]] = int(np.sum(vis))
+        aux[off["p_meas"]:off["p_meas"] + NR] = pm
+        aux[off["p_hat"]:off["p_hat"] + NR] = p_hat
+        aux[off["z_hat"]:off["z_hat"] + self.n] = z_hat
+        aux[off["visible"]:off["visible"] + self.n] = vis
+        aux[AUX["frame"]] = frame + 1
+
+    def _pose(self, q: Array) -> tuple[Array, Array, Array]:
+        R, xr = self.be.fkine(q, self.dh)
+        return R, xr, self.be.jacob0(q, self.dh)
+
+    def _command(self, R: Array, xr: Array, J: Array, p_use: Array, rows: NDArray[np.bool_],
+                 th: Array, t: float, h: float) -> tuple[Array, float]:
+        """The frame's u (excitation, or the law's command on the visible rows), then scaled
+        into the joint-rate limits."""
+        o, be = self.opts, self.be
+        if o.excitation_s > 0 and t < o.excitation_s:
+            u, scale = excitation_command(o, t, h, N_JOINTS), 1.0
+        else:
+            M = be.interaction(R, xr, J, p_use, th) if o.matrix == "L" \
+                else be.Pi(R, xr, J, p_use, self.p_d, th)
+            M = np.asarray(M, float) * rows[:, None]
+            u, scale = law_command(M, p_use - self.p_d, o, int(np.sum(rows)) // 2)
+        s2 = limit_rates(u, self.plan)
+        return u * s2, scale * s2
+
+    def _estimate(self, st: LawSampledState, now: tuple[Array, Array, Array],
+                  capture: tuple[Array, Array, Array], u: Array, p_use: Array,
+                  rows: NDArray[np.bool_], th: Array, t: float, h: float) -> int:
+        """Θ̂, Γ and H over one frame (module docstring); returns the projections that acted."""
+        be, o, p, n = self.be, self.opts, self.n_params, N_JOINTS + 1
+        Rc, xc, Jc = capture
+        p_hat, z_hat = be.predict(Rc, xc, th)
+        W3 = np.asarray(be.regressors(*now, u, p_use, self.p_d, p_hat)[0], float) * rows[:, None]
+        Wb = np.asarray(be.regressors(Rc, xc, Jc, u, p_use, self.p_d, p_hat)[1], float) \
+            * rows[:, None]
+        G, H = st.Gamma.copy(), st.H.copy()
+        td, n_proj = theta_rate(o, W3, Wb, p_use - self.p_d, np.where(rows, p_use - p_hat, 0.0),
+                                th, G, H, np.asarray(be.depth_regressor(Rc, xc), float), z_hat)
+        new = th + h * td
+        if o.gauge == "norm":
+            new *= np.linalg.norm(th) / np.linalg.norm(new)
+        x = st.x
+        x[n + p:n + p + p * p] = exact_gamma_update(G, Wb, h).ravel(order="F")
+        hs = o.history_s
+        if o.estimator == "history" and (hs < 0 or t < hs):
+            Wm = np.asarray(be.regressors(Rc, xc, Jc, u, p_use, self.p_d, p_use)[1], float) \
+                * rows[:, None]
+            H = H + (h if hs < 0 else min(h, hs - t)) * (Wm.T @ Wm)
+            x[n + p + p * p:] = H.ravel(order="F")
+            if 0 < hs <= t + h:
+                new = recorded_estimate(H, o.theta_scale, new, self.inverse_iterations)
+        x[n:n + p] = new
+        return int(n_proj)
+
+    # ------------------------------------------------------------ one step
+    def _step(self, state: LawSampledState, dt: float) -> tuple[LawSampledState, dict[str, Any]]:
+        st = state.copy()
+        be, plan, off, NR, aux = self.be, self.plan, self.off, 2 * self.n, st.aux
+        q = st.q.copy()
+        k, frame, L = int(aux[AUX["k"]]), int(aux[AUX["frame"]]), plan.latency_steps
+        R, xr = be.fkine(q, self.dh)
+        pix, z = be.pixels(*self.truth, R, xr)
+        slot = k % (L + 1)
+        aux[off["hist"] + slot * NR:off["hist"] + (slot + 1) * NR] = pix
+        st.q_hist[slot] = q
+        if frame < plan.n_frames and k == int(plan.frame_steps[frame]):
+            self._frame(st, q, frame)
+        u = aux[AUX["u"]:AUX["u"] + N_JOINTS].copy()
+        qn, hits = advance_joints(q, u, dt, plan, aux[AUX["at_limit"]:AUX["at_limit"] + N_JOINTS])
+        aux[AUX["hits"]] += hits
+        aux[AUX["k"]] = k + 1
+        info = {"q": q, "theta_hat": state.theta_hat.copy(), "v_theta": math.nan,
+                "u": u, "p": np.asarray(pix, float), "z": np.asarray(z, float),
+                "p_hat": aux[off["p_hat"]:off["p_hat"] + NR].copy(),
+                "z_hat": aux[off["z_hat"]:off["z_hat"] + self.n].copy(),
+                "scale": float(aux[AUX["scale"]]), "proj_active": int(aux[AUX["n_proj"]]),
+                "p_meas": aux[off["p_meas"]:off["p_meas"] + NR].copy(),
+                "n_visible": int(aux[AUX["n_visible"]]), "limit_hits": hits}
+        info["e"] = info["p"] - self.p_d
+        st.x[:N_JOINTS] = qn
+        st.x[N_JOINTS] += dt * 1.0
+        return st, info
+
+    def step(self, state: LawSampledState, dt: float, method: str = "rk4"
+             ) -> tuple[LawSampledState, dict[str, Any]]:
+        """One integrator step (the method is irrelevant: q̇ = u is constant over a step)."""
+        with np.errstate(all="ignore"):
+            return self._step(state, dt)
+
+    def evaluate(self, state: LawSampledState) -> dict[str, Any]:
+        return self.step(state, 1e-300)[1]
+
+    def run(self, state: LawSampledState, dt: float, n_steps: int, method: str = "rk4"
+            ) -> tuple[LawSampledState, dict[str, NDArray[Any]]]:
+        rows: dict[str, list[Any]] = {k: [] for k in SAMPLED_ROW_KEYS}
+        for _ in range(n_steps):
+            state, info = self.step(state, dt, method)
+            for key in SAMPLED_ROW_KEYS:
+                rows[key].append(info[key])
+        return state, {k: np.array(v) for k, v in rows.items()}
