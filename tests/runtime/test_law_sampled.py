@@ -223,3 +223,24 @@ def test_simulate_s1_camera_with_dls_history_reaches_a_verdict(tmp_path):
                           str(tmp_path / "bad")], capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "controller.gauge" in bad.stderr
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.integration
+def test_the_camera_loop_agrees_on_every_route():
+    s = sc.with_overrides(sc.load("S1_CAMERA"), {"controller.law": "dls_excite",
+                                                 "controller.excitation_s": 0.1,
+                                                 "controller.history_s": 0.2, "integrator.T": 0.3})
+    logs = {}
+    for be in ("c", "casadi", "numpy"):
+        sim = Simulation(s, be)
+        loop = sim.controller.loop()
+        logs[be] = loop.run(sim.controller.initial_state(loop), sim.dt, 300)[1]
+    # until the jump (at the frame of step 167, whose hold contains 0.2 s; then the frame of
+    # step 200 uses it): after it the routes part, the recorded estimate is numerically
+    # ill-posed (docs/laws.md)
+    for be in ("casadi", "numpy"):
+        for key in ("q", "u", "p_meas"):
+            assert np.allclose(logs[be][key][:200], logs["c"][key][:200], rtol=1e-9, atol=1e-9), \
+                (be, key)
+        assert np.allclose(logs[be]["theta_hat"][:168], logs["c"]["theta_hat"][:168], rtol=1e-8,
+                           atol=1e-10 * np.max(np.abs(logs["c"]["theta_hat"])))
