@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes as ct
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -208,13 +209,15 @@ class PythonLawLoop(_Common):
     inverse_iterations = 200
 
 
-def law_command(M: Array, e: Array, o: LawOptions, n_points: int) -> tuple[Array, float]:
+def law_command(M: Array, e: Array, o: LawOptions, n_points: int,
+                transpose: Callable[[Array, Array], Array] | None = None) -> tuple[Array, float]:
     """The command of the laws outside an excitation phase: the transpose law −k_TMᵀe while
-    the RMS error over ``n_points`` features exceeds ``switch_px``, else the DLS step
-    −k(MᵀM + μI)⁻¹Mᵀe; then |u|∞ ≤ u_max by uniform scaling. Returns u and the scale."""
+    the RMS error over ``n_points`` features exceeds ``switch_px`` (``transpose(M, e)`` in its
+    place when given: the camera loop's held flow), else the DLS step −k(MᵀM + μI)⁻¹Mᵀe; then
+    |u|∞ ≤ u_max by uniform scaling. Returns u and the scale."""
     u: Array
     if o.switch_px > 0 and math.sqrt(float(e @ e) / max(n_points, 1)) > o.switch_px:
-        u = -o.k_transpose * M.T @ e
+        u = -o.k_transpose * M.T @ e if transpose is None else transpose(M, e)
     else:
         A = M.T @ M + o.mu * np.eye(M.shape[1])
         try:

@@ -9,7 +9,11 @@ ideal loop's (:func:`~vsgen.runtime.backends.law_loop.law_command`,
 
 Discretisation over a frame of hold h at time t (the continuous laws: docs/laws.md):
   * command: the DLS step (or the transpose law above ``switch_px``) at the frame's measured
-    pixels and joint reading, saturated, then scaled into the joint-rate limits;
+    pixels and joint reading, saturated, then scaled into the joint-rate limits. The transpose
+    law is held as its flow over the hold on the model ė = L̂u (L̂ the interaction matrix at
+    Θ̂; :func:`transpose_hold_step`): the held −k_TMᵀe is
+    unstable at 30 Hz on S1/S2 (k_T·h·max|eig(LMᵀ)| = 37 and 50 against 2); the DLS step is
+    held as it is (k·h·max|eig(LM⁺_μ)| = 0.2);
   * excitation (t < T_e): u = (q_e(min(t + h, T_e)) − q_e(t))/h with q_e(t) = a sin(2πjt/T_e):
     the designed motion is followed exactly at the frames, and the arm is back at q(0) at the
     first frame at or after T_e;
@@ -43,7 +47,8 @@ from .law_loop import LawOptions, LawState, law_command, recorded_estimate, thet
 from .sampled import SAMPLED_ROW_KEYS, exact_gamma_update, initial_aux
 from .sampling import AUX, N_JOINTS, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
 
-__all__ = ["LawSampledState", "PythonLawSampledLoop", "excitation_command"]
+__all__ = ["LawSampledState", "PythonLawSampledLoop", "excitation_command", "expm",
+           "transpose_hold_step"]
 
 Array = NDArray[np.float64]
 
@@ -67,6 +72,33 @@ def excitation_command(o: LawOptions, t: float, h: float, n_joints: int) -> Arra
     w = 2 * np.pi * np.arange(1, n_joints + 1) / o.excitation_s
     end = min(t + h, o.excitation_s)
     out: Array = o.excitation_amplitude * (np.sin(w * end) - np.sin(w * t)) / h
+    return out
+
+
+def expm(X: Array) -> Array:
+    """exp(X) by scaling and squaring of an 18-term Taylor series (small dense matrices)."""
+    n_sq = max(0, int(np.ceil(np.log2(max(float(np.max(np.sum(np.abs(X), axis=1))), 1e-300)))) + 1)
+    Y = X / 2.0 ** n_sq
+    out, term = np.eye(len(X)), np.eye(len(X))
+    for j in range(1, 19):
+        term = term @ Y / j
+        out = out + term
+    for _ in range(n_sq):
+        out = out @ out
+    return out
+
+
+def transpose_hold_step(M: Array, L_hat: Array, e: Array, k: float, hold: float) -> Array:
+    """The held rate of the transpose law u = −kMᵀe over a hold h on the model ė = L̂u:
+    u = −kMᵀē, ē = (1/h)∫₀ʰ exp(−skL̂Mᵀ)e ds the model's mean error over the hold (the top
+    right of exp([[−hkL̂Mᵀ, e], [0, 0]])). Then e + hL̂u = exp(−hkL̂Mᵀ)e: every mode the
+    continuous flow contracts (Re eig(L̂Mᵀ) > 0) contracts over the hold for any kh, where the
+    held −kMᵀe overshoots once kh·|eig(L̂Mᵀ)| > 2; it is −kMᵀe + O(h) for small kh."""
+    n = e.size
+    X = np.zeros((n + 1, n + 1))
+    X[:n, :n] = -hold * k * (L_hat @ M.T)
+    X[:n, n] = e
+    out: Array = -k * M.T @ expm(X)[:n, n]
     return out
 
 
@@ -130,10 +162,11 @@ class PythonLawSampledLoop:
         if o.excitation_s > 0 and t < o.excitation_s:
             u, scale = excitation_command(o, t, h, N_JOINTS), 1.0
         else:
-            M = be.interaction(R, xr, J, p_use, th) if o.matrix == "L" \
-                else be.Pi(R, xr, J, p_use, self.p_d, th)
-            M = np.asarray(M, float) * rows[:, None]
-            u, scale = law_command(M, p_use - self.p_d, o, int(np.sum(rows)) // 2)
+            Lh = np.asarray(be.interaction(R, xr, J, p_use, th), float) * rows[:, None]
+            M = Lh if o.matrix == "L" else \
+                np.asarray(be.Pi(R, xr, J, p_use, self.p_d, th), float) * rows[:, None]
+            u, scale = law_command(M, p_use - self.p_d, o, int(np.sum(rows)) // 2,
+                                   lambda M_, e_: transpose_hold_step(M_, Lh, e_, o.k_transpose, h))
         s2 = limit_rates(u, self.plan)
         return u * s2, scale * s2
 

@@ -7,7 +7,9 @@ latency, noise or quantization, the sampled loop holds u over one step, so q⁺ 
 Euler step of q̇ = u; Θ̂⁺ = Θ̂ + h·Θ̂̇ is the Euler step of the same rate (theta_rate) and
 H⁺ = H + hW̄ᵀW̄ the Euler step of Ḣ. The one difference is Γ: exact, (Γ⁻¹ + 2hW̄ᵀW̄)⁻¹, where the
 Euler loop takes Γ − 2hΓW̄ᵀW̄Γ; they differ by 4h²ΓW̄ᵀ(W̄ΓW̄ᵀ)W̄Γ + O(h³) per step, so over a
-fixed time the two loops differ by O(h) (both are first-order schemes of the same ODE). Hence:
+fixed time the two loops differ by O(h) (both are first-order schemes of the same ODE). (The
+transpose phase of ``hybrid`` is held as its flow over the hold in the camera loop; the oracle
+holds it as −k_TMᵀe, the Euler step, and tests/runtime/test_law_hold_step.py tests the flow.) Hence:
 with Θ̂ frozen they agree to round-off; with an estimator the difference halves when dt does
 (measured ratios 0.50–0.51 for a Γ(0) that does not depend on dt). A wrong term in the sampled
 loop (a sign) makes them solve different equations: the difference no longer shrinks with dt.
@@ -73,8 +75,17 @@ def _first_order(over: dict) -> tuple[dict[str, float], dict[str, float]]:
     return _differences(full, 1e-3), _differences(full, 5e-4)
 
 
+@pytest.fixture
+def held_transpose(monkeypatch):
+    """The transpose law held as −k_TMᵀe (what the Euler ideal loop steps), not as its flow
+    over the hold: the oracle checks the rest of the loop; the held flow has its own tests
+    (tests/runtime/test_law_hold_step.py)."""
+    monkeypatch.setattr(law_sampled, "transpose_hold_step",
+                        lambda M, L_hat, e, k, hold: -k * M.T @ e)
+
+
 @pytest.mark.parametrize("law", ["dls_frozen", "hybrid"])
-def test_frozen_estimate_sampled_at_the_integrator_rate_is_the_euler_loop(law):
+def test_frozen_estimate_sampled_at_the_integrator_rate_is_the_euler_loop(law, held_transpose):
     _, la, _, lb = _pair({"controller.law": law, "controller.estimator": "frozen"}, T=0.05)
     assert set(SAMPLED_ROW_KEYS) <= set(lb)
     for key in ("q", "u", "p", "p_hat", "z_hat", "theta_hat"):
@@ -84,7 +95,8 @@ def test_frozen_estimate_sampled_at_the_integrator_rate_is_the_euler_loop(law):
 
 
 @pytest.mark.parametrize("case", list(ESTIMATORS))
-def test_each_estimator_sampled_at_the_integrator_rate_converges_to_the_euler_loop(case):
+def test_each_estimator_sampled_at_the_integrator_rate_converges_to_the_euler_loop(case,
+                                                                                 held_transpose):
     d1, d2 = _first_order(ESTIMATORS[case])
     keys = ("q", "theta_hat", "Gamma") + (("H",) if case == "history_recorded" else ())
     for key in keys:
@@ -92,7 +104,7 @@ def test_each_estimator_sampled_at_the_integrator_rate_converges_to_the_euler_lo
         assert 0.4 < d2[key] / d1[key] < 0.6, (key, d1[key], d2[key])    # O(dt): halves
 
 
-def test_the_oracle_detects_a_wrong_sign_of_the_history_term(monkeypatch):
+def test_the_oracle_detects_a_wrong_sign_of_the_history_term(monkeypatch, held_transpose):
     def flipped(o, W3, Wb, e, pt, th, G, H, Zd, zh):   # −γ_hΓHΘ̂ → +γ_hΓHΘ̂, sampled loop only
         return theta_rate(o, W3, Wb, e, pt, th, G, -H, Zd, zh)
     monkeypatch.setattr(law_sampled, "theta_rate", flipped)
