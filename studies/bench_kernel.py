@@ -17,8 +17,9 @@ w3 = 48N), as the kernel's loops compute them:
   (2·4NR·p(p + 1)/2 + 4NR·p + p(p + 1)/2).
 
 At N = 4 (p = 120) that is 196,776 FLOPs for the step and 867,657 for the RK4 step. The kernel
-computes whole 8 x 3 tiles (a few entries below the diagonal: 7,800 instead of 7,260 at p = 120)
-over rows padded to a multiple of 24; ``executed=True`` counts that, and a saturated control
+computes whole 8 x 4 tiles (a few entries below the diagonal: 7,680 instead of 7,260 at p = 120)
+over rows padded to a multiple of 24 and adds partial sums (:func:`_stage`); ``executed=True``
+counts that, and a saturated control
 adds :func:`saturation_flops` per stage. tests/generated/test_kernel_fast.py holds the executed
 count to the kernel compiled with a counting ``double`` (tests/generated/flop_counter.cpp).
 
@@ -116,9 +117,9 @@ class KernelSizes:
 
 
 def _tile_entries(p: int) -> int:
-    """Entries the kernel's 8 x 3 tiles compute for the upper triangle of a p x p product
+    """Entries the kernel's 8 x 4 tiles compute for the upper triangle of a p x p product
     (whole tiles: a few below the diagonal too); p(p + 1)/2 are needed."""
-    return sum(3 * 8 * -(-min(jb + 3, p) // 8) for jb in range(0, p, 3))
+    return sum(4 * 8 * (jb // 8 + 1) for jb in range(0, p, 4))
 
 
 def _syrk(s: KernelSizes, k: int, executed: bool) -> int:
@@ -129,12 +130,16 @@ def _syrk(s: KernelSizes, k: int, executed: bool) -> int:
     return 2 * k * entries + k * width
 
 
-def _stage(s: KernelSizes, low_rank: bool) -> int:
-    """One stage: e and p̃, g, Θ̂̇ = Γ_s g, Y = W̄Γ_s (with the low-rank part of Γ_s or not)."""
+def _stage(s: KernelSizes, low_rank: bool, executed: bool = False) -> int:
+    """One stage: e and p̃, g, Θ̂̇ = Γ_s g, Y = W̄Γ_s (with the low-rank part of Γ_s or not).
+    ``executed``: the kernel's combinations of rows add their two sets of partial sums (one add
+    an entry of each of the NR + 1 outputs) and Y'g's dots their 8 partial sums (7 adds)."""
     p, nr, wb = s.p, s.nr, s.wb
     flops = 2 * nr + 2 * (wb + s.w3) + p + 2 * p * p + 2 * wb * p
     if low_rank:
         flops += nr * (2 * p + 1) + 2 * nr * p + 2 * wb * nr + nr * nr + 2 * nr * nr * p
+    if executed:
+        flops += (nr + 1) * p + (7 * nr if low_rank else 0)
     return flops
 
 
@@ -142,14 +147,15 @@ def step_flops(s: KernelSizes, executed: bool = False) -> int:
     """FLOPs of controller_step's Γ algebra: g, Γg, W̄Γ and Γ̇ = −2YᵀY on the upper triangle.
     ``executed``: as the kernel's loops run them (whole tiles, padded rows), for the counted
     cross-check; otherwise the upper triangle exactly (the floor)."""
-    return _stage(s, False) + _syrk(s, s.nr, executed)
+    return _stage(s, False, executed) + _syrk(s, s.nr, executed)
 
 
 def sim_step_flops(s: KernelSizes, executed: bool = False) -> int:
     """FLOPs of one RK4 sim_step outside the CasADi functions (the module docstring's count)."""
     p, nr, ns = s.p, s.nr, s.p + s.nj + 1
     sdot = 4 * p + 2 * s.wb + 3 * nr
-    stages = 4 * (_stage(s, False) + sdot) + 3 * (_stage(s, True) - _stage(s, False))
+    stages = (4 * (_stage(s, False, executed) + sdot)
+              + 3 * (_stage(s, True, executed) - _stage(s, False, executed)))
     points = 3 * 2 * ns + 8 * ns + 4 * nr + 3          # stage points, RK4 sum, weights
     return stages + points + _syrk(s, 4 * nr, executed) + p * (p + 1) // 2
 

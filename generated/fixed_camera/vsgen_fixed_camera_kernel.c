@@ -12,7 +12,6 @@
 #define NPTS 4
 #define NJ 6                                 /* joints */
 #define PP 120                                 /* p padded to whole tiles: a multiple of 24 */
-#define TJ 3                                    /* columns of a rank-k tile (8 rows) */
 /* a * b + c as one fused multiply-add where the target has it in hardware (C99 sets
  * FP_FAST_FMA then), else the plain expression (a software fma would be slower) */
 #ifdef FP_FAST_FMA
@@ -116,38 +115,109 @@ static void scatter_small(double* x, const double* xs) {
   x[ST_S] = xs[SM_S];
 }
 
-/* T[j][i] = sum_{r < K} A[r, j] Y[r, i] for a tile of TJ columns j and 8 rows i (rows of A and
- * Y with stride PP): 8 TJ sums in registers, each row r loads 8 entries of Y and TJ of A for
- * 8 TJ multiply-adds (register blocking; compilers vectorize the 8). */
-static void tile(double T[TJ][8], const double* restrict A, const double* restrict Y, int K) {
-  double acc[TJ][8];
-  int r, i, j;
-  for (j = 0; j < TJ; ++j)
-    for (i = 0; i < 8; ++i) acc[j][i] = 0.0;
+/* The rank-k products run in register tiles of TI rows i x TJ columns j (8 x 4: 8 independent
+ * sums of 4-double vectors, which cover the multiply-add latency of two pipes); the linear
+ * combinations of rows in blocks of CW entries (two sets of partial sums, even and odd terms).
+ * Where the target has AVX2 and FMA (and VSGEN_KERNEL_PLAIN is not defined) these inner blocks
+ * are written with its intrinsics, else in plain C: the same operations in the same order. */
+#define TI 8
+#define TJ 4
+#define CW 16
+#define P_CW (P / CW * CW)                        /* the entries in whole blocks of CW, */
+#define P_TI (P_CW + (P - P_CW) / TI * TI)        /* then of TI, then one by one */
+#if defined(__AVX2__) && defined(__FMA__) && !defined(VSGEN_KERNEL_PLAIN)
+#include <immintrin.h>
+#define KERNEL_AVX2 1
+#endif
+
+#ifdef KERNEL_AVX2
+/* the 4 x 4 block of (x0..x3)' (x_j lane i at row i, column j) stored at o, rows of stride P */
+static void store_transposed(double* o, __m256d x0, __m256d x1, __m256d x2, __m256d x3) {
+  const __m256d t0 = _mm256_unpacklo_pd(x0, x1), t1 = _mm256_unpackhi_pd(x0, x1);
+  const __m256d t2 = _mm256_unpacklo_pd(x2, x3), t3 = _mm256_unpackhi_pd(x2, x3);
+  _mm256_storeu_pd(o, _mm256_permute2f128_pd(t0, t2, 0x20));
+  _mm256_storeu_pd(o + P, _mm256_permute2f128_pd(t1, t3, 0x20));
+  _mm256_storeu_pd(o + 2 * P, _mm256_permute2f128_pd(t0, t2, 0x31));
+  _mm256_storeu_pd(o + 3 * P, _mm256_permute2f128_pd(t1, t3, 0x31));
+}
+#endif
+
+/* The sums S[j][i] = sum_{r < K} A[r, j] Y[r, i] of one tile (j < TJ, i < TI; A points at the
+ * tile's panel of A, K rows of TJ, and Y at its first row of Y, rows of stride PP). With T: S is written to T. Without (a
+ * tile above the diagonal, inside P): o[j P + i] = b[j P + i] + S[j][i] (b NULL: S) and the
+ * same values to the mirror, m[i P + j]. */
+static void tile(double T[TJ][TI], double* restrict o, double* restrict m,
+                 const double* restrict b, const double* restrict A, const double* restrict Y,
+                 int K) {
+#ifdef KERNEL_AVX2
+  __m256d s[TJ][2], a;
+  int r, j;
+  for (j = 0; j < TJ; ++j) s[j][0] = s[j][1] = _mm256_setzero_pd();
   for (r = 0; r < K; ++r) {
-    const double* restrict y = Y + (long)r * PP;
-    const double* restrict a = A + (long)r * PP;
+    const __m256d y0 = _mm256_loadu_pd(Y + (long)r * PP), y1 = _mm256_loadu_pd(Y + (long)r * PP + 4);
     for (j = 0; j < TJ; ++j) {
-      const double aj = a[j];
-      for (i = 0; i < 8; ++i) acc[j][i] = MADD(aj, y[i], acc[j][i]);
+      a = _mm256_broadcast_sd(A + r * TJ + j);
+      s[j][0] = _mm256_fmadd_pd(a, y0, s[j][0]);
+      s[j][1] = _mm256_fmadd_pd(a, y1, s[j][1]);
     }
   }
+  if (T) {
+    for (j = 0; j < TJ; ++j) { _mm256_storeu_pd(T[j], s[j][0]); _mm256_storeu_pd(T[j] + 4, s[j][1]); }
+    return;
+  }
+  for (j = 0; j < TJ; ++j) {
+    if (b) {
+      s[j][0] = _mm256_add_pd(_mm256_loadu_pd(b + (long)j * P), s[j][0]);
+      s[j][1] = _mm256_add_pd(_mm256_loadu_pd(b + (long)j * P + 4), s[j][1]);
+    }
+    _mm256_storeu_pd(o + (long)j * P, s[j][0]);
+    _mm256_storeu_pd(o + (long)j * P + 4, s[j][1]);
+  }
+  store_transposed(m, s[0][0], s[1][0], s[2][0], s[3][0]);
+  store_transposed(m + 4L * P, s[0][1], s[1][1], s[2][1], s[3][1]);
+#else
+  double acc[TJ][TI];
+  int r, i, j;
   for (j = 0; j < TJ; ++j)
-    for (i = 0; i < 8; ++i) T[j][i] = acc[j][i];
+    for (i = 0; i < TI; ++i) acc[j][i] = 0.0;
+  for (r = 0; r < K; ++r) {
+    const double* restrict y = Y + (long)r * PP;
+    const double* restrict a = A + r * TJ;
+    for (j = 0; j < TJ; ++j) {
+      const double aj = a[j];
+      for (i = 0; i < TI; ++i) acc[j][i] = MADD(aj, y[i], acc[j][i]);
+    }
+  }
+  if (T) {
+    memcpy(T, acc, sizeof(acc));
+    return;
+  }
+  if (b)
+    for (j = 0; j < TJ; ++j)
+      for (i = 0; i < TI; ++i) acc[j][i] = b[(long)j * P + i] + acc[j][i];
+  for (j = 0; j < TJ; ++j)
+    for (i = 0; i < TI; ++i) o[(long)j * P + i] = m[(long)i * P + j] = acc[j][i];
+#endif
 }
 
 /* out = B + A' Y over K rows (B = Gamma, or zero when B is NULL): the upper triangle in tiles,
- * each entry mirrored to the lower one, so that out is exactly symmetric. Rows of A and Y are
- * padded with zeros to PP, a multiple of both tile sides, so that every tile is whole. */
+ * each entry also written to the lower one (in-register transposes for the tiles above the
+ * diagonal), so that out is exactly symmetric. Rows of Y are padded with zeros to PP, a
+ * multiple of both tile sides, so that every tile is whole; A is packed by pack_scaled. */
 static void syrk_upper(double* out, const double* B, const double* A, const double* Y, int K) {
-  double T[TJ][8];
+  double T[TJ][TI];
   int ib, jb, ii, jj;
   for (jb = 0; jb < P; jb += TJ)
-    for (ib = 0; ib < jb + TJ && ib < P; ib += 8) {
-      tile(T, A + jb, Y + ib, K);
+    for (ib = 0; ib <= jb; ib += TI) {
+      const long c = (long)jb * P + ib;
+      if (ib + TI <= jb && jb + TJ <= P) {
+        tile(0, out + c, out + (long)ib * P + jb, B ? B + c : 0, A + (long)jb * K, Y + ib, K);
+        continue;
+      }
+      tile(T, 0, 0, 0, A + (long)jb * K, Y + ib, K);
       for (jj = 0; jj < TJ && jb + jj < P; ++jj) {
         const int j = jb + jj;
-        for (ii = 0; ii < 8 && ib + ii <= j; ++ii) {
+        for (ii = 0; ii < TI && ib + ii <= j; ++ii) {
           const long lo = (long)j * P + ib + ii;
           const double v = B ? B[lo] + T[jj][ii] : T[jj][ii];
           out[lo] = v;
@@ -157,35 +227,84 @@ static void syrk_upper(double* out, const double* B, const double* A, const doub
     }
 }
 
-/* out[0..8) = sum_k coef[cidx[k]] M[ridx[k], 0..8), M with row stride P (sparse rows) */
-static void sum_rows8(double* restrict out, const double* restrict coef, const int* cidx,
-                      const int* ridx, int count, const double* restrict M) {
-  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
-  int k;
-  for (k = 0; k < count; ++k) {
-    const double c = coef[cidx[k]];
-    const double* restrict m = M + (long)ridx[k] * P;
-    s0 = MADD(c, m[0], s0); s1 = MADD(c, m[1], s1); s2 = MADD(c, m[2], s2);
-    s3 = MADD(c, m[3], s3); s4 = MADD(c, m[4], s4); s5 = MADD(c, m[5], s5);
-    s6 = MADD(c, m[6], s6); s7 = MADD(c, m[7], s7);
+/* out[0..w) = sum_{k < n} c[k] rows[k][off..off + w) for w = CW, TI or 1 (the block's sums in
+ * registers): even and odd terms in two sets of partial sums, added at the end */
+static void comb_block(double* restrict out, const double* restrict c,
+                       const double* const* restrict rows, int n, int off, int w) {
+#ifdef KERNEL_AVX2
+  if (w >= TI) {
+    __m256d s0[4], s1[4];
+    const int nv = w / 4;
+    int k, v;
+    for (v = 0; v < nv; ++v) s0[v] = s1[v] = _mm256_setzero_pd();
+    for (k = 0; k + 1 < n; k += 2) {
+      const __m256d c0 = _mm256_broadcast_sd(c + k), c1 = _mm256_broadcast_sd(c + k + 1);
+      const double* m0 = rows[k] + off;
+      const double* m1 = rows[k + 1] + off;
+      for (v = 0; v < nv; ++v) {
+        s0[v] = _mm256_fmadd_pd(c0, _mm256_loadu_pd(m0 + 4 * v), s0[v]);
+        s1[v] = _mm256_fmadd_pd(c1, _mm256_loadu_pd(m1 + 4 * v), s1[v]);
+      }
+    }
+    if (k < n) {
+      const __m256d c0 = _mm256_broadcast_sd(c + k);
+      for (v = 0; v < nv; ++v)
+        s0[v] = _mm256_fmadd_pd(c0, _mm256_loadu_pd(rows[k] + off + 4 * v), s0[v]);
+    }
+    for (v = 0; v < nv; ++v) _mm256_storeu_pd(out + 4 * v, _mm256_add_pd(s0[v], s1[v]));
+    return;
   }
-  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
-  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+#endif
+  {
+    double s0[CW], s1[CW];
+    int k, l;
+    for (l = 0; l < w; ++l) s0[l] = s1[l] = 0.0;
+    for (k = 0; k + 1 < n; k += 2) {
+      const double c0 = c[k], c1 = c[k + 1];
+      const double* restrict m0 = rows[k] + off;
+      const double* restrict m1 = rows[k + 1] + off;
+      for (l = 0; l < w; ++l) {
+        s0[l] = MADD(c0, m0[l], s0[l]);
+        s1[l] = MADD(c1, m1[l], s1[l]);
+      }
+    }
+    if (k < n)
+      for (l = 0; l < w; ++l) s0[l] = MADD(c[k], rows[k][off + l], s0[l]);
+    for (l = 0; l < w; ++l) out[l] = s0[l] + s1[l];
+  }
 }
 
-/* out[0..8) = sum_k coef[k] M[k, 0..8) over all P rows (dense) */
-static void sum_all_rows8(double* restrict out, const double* restrict coef, const double* restrict M) {
-  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
-  int k;
-  for (k = 0; k < P; ++k) {
-    const double c = coef[k];
-    const double* restrict m = M + (long)k * P;
-    s0 = MADD(c, m[0], s0); s1 = MADD(c, m[1], s1); s2 = MADD(c, m[2], s2);
-    s3 = MADD(c, m[3], s3); s4 = MADD(c, m[4], s4); s5 = MADD(c, m[5], s5);
-    s6 = MADD(c, m[6], s6); s7 = MADD(c, m[7], s7);
-  }
-  out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3;
-  out[4] = s4; out[5] = s5; out[6] = s6; out[7] = s7;
+/* outs[q][0..P) = sum over list q (terms [start[q], start[q + 1])) of c[k] rows[k][0..P), for
+ * q < R: block by block of CW entries, every output of a block while the block of the rows it
+ * combines is in the first-level cache */
+static void comb_lists(double* const* outs, int R, const double* c, const double* const* rows,
+                       const int* start) {
+  int i, q;
+  for (i = 0; i < P_CW; i += CW)
+    for (q = 0; q < R; ++q)
+      comb_block(outs[q] + i, c + start[q], rows + start[q], start[q + 1] - start[q], i, CW);
+#if P_TI > P_CW
+  for (i = P_CW; i < P_TI; i += TI)
+    for (q = 0; q < R; ++q)
+      comb_block(outs[q] + i, c + start[q], rows + start[q], start[q + 1] - start[q], i, TI);
+#endif
+#if P > P_TI
+  for (i = P_TI; i < P; ++i)
+    for (q = 0; q < R; ++q)
+      comb_block(outs[q] + i, c + start[q], rows + start[q], start[q + 1] - start[q], i, 1);
+#endif
+}
+
+/* sum_{j < P} a[j] b[j] in 8 partial sums (independent chains), then added pairwise */
+static double dot_p(const double* restrict a, const double* restrict b) {
+  double s[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  int j, l;
+  for (j = 0; j + 8 <= P; j += 8)
+    for (l = 0; l < 8; ++l) s[l] = MADD(a[j + l], b[j + l], s[l]);
+#if P % 8
+  for (l = 0; j < P; ++j, ++l) s[l] = MADD(a[j], b[j], s[l]);
+#endif
+  return ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]));
 }
 
 /* y += a x over p entries; restrict on parameters lets compilers vectorize at -O2 */
@@ -195,17 +314,51 @@ static void axpy_p(double* restrict y, double a, const double* restrict x) {
 }
 int vsgen_fixed_camera_iwork_size(void) { return 0 + 1; }
 
+/* The terms of the low-rank part of a stage's gain Gamma_s = Gamma - cp Yp' Yp: theta_dot gets
+ * -cp Yp' (Yp g), that is the rows of Yp with the coefficients -(cp Yp g), and row r of Y gets
+ * -cp (Wbar Yp')[r, :] Yp, the rows of Yp with the coefficients -(cp Wbar Yp')[r, c]: written
+ * to c and rows at [start[q + 1] - NR, start[q + 1]) of each list q (q = 0: theta_dot). */
+static void low_rank_terms(const double* Yp, double cp, const double* Wbar_nz, const double* g,
+                           const int* start, double* c, const double** rows, double* work) {
+  double* M = work + W_WBAR_YP;
+  int r, q, kk;
+  for (q = 0; q < NR; ++q) {
+    const int at = start[1] - NR + q;
+    c[at] = -(cp * dot_p(Yp + (long)q * PP, g));
+    rows[at] = Yp + (long)q * PP;
+  }
+  for (r = 0; r < NR; ++r) {                     /* M[r, q] = cp sum_j Wbar[r, j] Yp[q, j] */
+    double acc[NR];
+    for (q = 0; q < NR; ++q) acc[q] = 0.0;
+    for (kk = WB_rowptr[r]; kk < WB_rowptr[r + 1]; ++kk) {
+      const double w = Wbar_nz[WB_rnz[kk]];
+      const double* yp = Yp + WB_rcol[kk];
+      for (q = 0; q < NR; ++q) acc[q] = MADD(w, yp[(long)q * PP], acc[q]);
+    }
+    for (q = 0; q < NR; ++q) {
+      const int at = start[r + 2] - NR + q;
+      M[r * NR + q] = cp * acc[q];
+      c[at] = -M[r * NR + q];
+      rows[at] = Yp + (long)q * PP;
+    }
+  }
+}
+
 /* The update-law terms at a stage whose gain is Gamma_s = Gamma - cp Yp' Yp (Yp: NR x PP, the
  * previous stage's Wbar Gamma; cp = 0 for Gamma itself): g = alpha Wbar' p_tilde + W3' e,
- * theta_dot = Gamma_s g and Y = Wbar Gamma_s, without ever forming Gamma_s. */
+ * theta_dot = Gamma_s g and Y = Wbar Gamma_s, without ever forming Gamma_s: all NR + 1 outputs
+ * are linear combinations of Gamma's lines (Gamma symmetric: Y[r,:] = sum over row r's
+ * nonzeros of Wbar[r,j] Gamma[j,:]) and of Yp's rows, computed in one blocked pass. */
 static void stage_update(const double* Gamma, const double* Yp, double cp, const double* W3_nz,
                          const double* Wbar_nz, const double* e, const double* p_tilde,
                          double alpha, double* theta_dot, double* Y, double* work) {
   double* g = work + W_G;
-  double* td = theta_dot;
-  double* Ypg = work + W_YP_G;
-  double* M = work + W_WBAR_YP;
-  int i, j, r, kk;
+  const int lr = cp != 0.0 && Yp ? NR : 0;
+  const double* rows[P + 208 + NR * (NR + 1)];
+  double c[P + 208 + NR * (NR + 1)];
+  double* outs[NR + 1];
+  int start[NR + 2];
+  int i, j, r, kk, at;
   for (j = 0; j < P; ++j) {
     double acc = 0.0;
     for (kk = WB_colptr[j]; kk < WB_colptr[j + 1]; ++kk) acc += Wbar_nz[kk] * p_tilde[WB_row[kk]];
@@ -213,55 +366,41 @@ static void stage_update(const double* Gamma, const double* Yp, double cp, const
     for (kk = W3_colptr[j]; kk < W3_colptr[j + 1]; ++kk) acc += W3_nz[kk] * e[W3_row[kk]];
     g[j] = acc;
   }
-  /* theta_dot = Gamma g and Y = Wbar Gamma (Y[r,:] = sum over row r's nonzeros of Wbar[r,j]
-   * Gamma[j,:], Gamma symmetric), eight entries at a time with the sums in registers */
-  for (i = 0; i + 8 <= P; i += 8) sum_all_rows8(td + i, g, Gamma + i);
-  for (; i < P; ++i) {
-    double acc = 0.0;
-    for (j = 0; j < P; ++j) acc += g[j] * Gamma[(long)j * P + i];
-    td[i] = acc;
-  }
+  for (j = 0; j < P; ++j) { c[j] = g[j]; rows[j] = Gamma + (long)j * P; }
+  start[0] = 0;
+  at = start[1] = P + lr;
+  outs[0] = theta_dot;
   for (r = 0; r < NR; ++r) {
-    double* y = Y + (long)r * PP;
-    const int k0 = WB_rowptr[r], k1 = WB_rowptr[r + 1];
-    for (i = 0; i + 8 <= P; i += 8) sum_rows8(y + i, Wbar_nz, WB_rnz + k0, WB_rcol + k0, k1 - k0, Gamma + i);
-    for (; i < P; ++i) {
-      double acc = 0.0;
-      for (kk = k0; kk < k1; ++kk) acc += Wbar_nz[WB_rnz[kk]] * Gamma[(long)WB_rcol[kk] * P + i];
-      y[i] = acc;
+    for (kk = WB_rowptr[r]; kk < WB_rowptr[r + 1]; ++kk, ++at) {
+      c[at] = Wbar_nz[WB_rnz[kk]];
+      rows[at] = Gamma + (long)WB_rcol[kk] * P;
     }
-    for (i = P; i < PP; ++i) y[i] = 0.0;
+    at += lr;
+    start[r + 2] = at;
+    outs[r + 1] = Y + (long)r * PP;
+    for (i = P; i < PP; ++i) Y[(long)r * PP + i] = 0.0;
   }
-  if (cp == 0.0 || !Yp) return;
-  /* the low-rank correction: theta_dot -= cp Yp' (Yp g), Y -= cp (Wbar Yp') Yp */
-  for (r = 0; r < NR; ++r) {
-    double acc = 0.0;
-    const double* yp = Yp + (long)r * PP;
-    for (j = 0; j < P; ++j) acc += yp[j] * g[j];
-    Ypg[r] = cp * acc;
-  }
-  for (r = 0; r < NR; ++r) axpy_p(td, -Ypg[r], Yp + (long)r * PP);
-  for (r = 0; r < NR; ++r) {                     /* M[r, c] = cp sum_j Wbar[r, j] Yp[c, j] */
-    const int k0 = WB_rowptr[r], k1 = WB_rowptr[r + 1];
-    int c;
-    for (c = 0; c < NR; ++c) {
-      double acc = 0.0;
-      for (kk = k0; kk < k1; ++kk) acc += Wbar_nz[WB_rnz[kk]] * Yp[(long)c * PP + WB_rcol[kk]];
-      M[r * NR + c] = cp * acc;
-    }
-  }
-  for (r = 0; r < NR; ++r) {
-    double* y = Y + (long)r * PP;
-    int c;
-    for (c = 0; c < NR; ++c) axpy_p(y, -M[r * NR + c], Yp + (long)c * PP);
-  }
+  if (lr) low_rank_terms(Yp, cp, Wbar_nz, g, start, c, rows, work);
+  comb_lists(outs, NR + 1, c, rows, start);
+}
+
+/* A = diag(c) Y over K rows (stride PP), packed in panels of TJ columns: panel t holds columns
+ * [t TJ, t TJ + TJ) as K contiguous rows of TJ, so that a tile streams contiguous memory */
+static void pack_scaled(double* restrict A, const double* restrict Y, const double* restrict c,
+                        int K) {
+  int t, r, j;
+  for (t = 0; t < PP / TJ; ++t)
+    for (r = 0; r < K; ++r)
+      for (j = 0; j < TJ; ++j) A[((long)t * K + r) * TJ + j] = c[r] * Y[(long)r * PP + t * TJ + j];
 }
 
 /* Gamma_dot = -2 Y^T Y (49) from Y = Wbar Gamma (rows padded to PP with zeros), on the upper
  * triangle and mirrored (exactly symmetric); A (NR x PP) is scratch for -2 Y. */
 static void gamma_dot(double* Gamma_dot, const double* Y, double* A) {
-  int i;
-  for (i = 0; i < NR * PP; ++i) A[i] = -2.0 * Y[i];
+  double c[NR];
+  int r;
+  for (r = 0; r < NR; ++r) c[r] = -2.0;
+  pack_scaled(A, Y, c, NR);
   syrk_upper(Gamma_dot, 0, A, Y, NR);
 }
 
@@ -458,12 +597,10 @@ static int stage_eval(const double* xs, const double* Gamma, const double* Yp, d
 }
 
 /* out = Gamma + sum_r c[r] Y[r,:]' Y[r,:] over the K stage rows (stride PP; 4 NR for RK4, NR
- * for Euler), exactly symmetric; A (K x PP) is scratch for diag(c) Y. */
+ * for Euler), exactly symmetric; A (K x PP) is scratch for diag(c) Y, packed. */
 static void sym_update(double* out, const double* Gamma, const double* Y, const double* c,
                        int K, double* A) {
-  int r, j;
-  for (r = 0; r < K; ++r)
-    for (j = 0; j < PP; ++j) A[(long)r * PP + j] = c[r] * Y[(long)r * PP + j];
+  pack_scaled(A, Y, c, K);
   syrk_upper(out, Gamma, A, Y, K);
 }
 

@@ -9,6 +9,8 @@
 #include <cstdlib>
 #include <cstring>
 
+#define VSGEN_KERNEL_PLAIN 1   // the plain-C path of the kernel (no intrinsics on a counting type)
+
 static long long flops = 0;
 
 struct fdouble {

@@ -113,6 +113,15 @@ def builds(manifest, tmp_path_factory):
         jobs[("asan", cfg)] = [CC, *STRICT, "-O0", *SANITIZE, *compile_cmd(cfg, folder), str(HARNESS),
                                *[str(folder / s) for s in c["c_sources"]],
                                "-o", str(out / f"harness_{cfg}_asan"), "-lm"]
+        # the kernel as the runtime builds it (-march=native: its AVX2 path where the machine
+        # has one), strictly and under the sanitizers
+        kernel = folder / f"{c['c_prefix']}_kernel.c"
+        jobs[("strict", cfg, "kernel_native")] = [CC, *STRICT, "-O3", "-march=native", f"-I{folder}",
+                                                  "-c", str(kernel), "-o", str(out / f"native_{cfg}.o")]
+        jobs[("asan_native", cfg)] = [CC, *STRICT, "-O1", "-march=native", *SANITIZE,
+                                      *compile_cmd(cfg, folder), str(HARNESS),
+                                      *[str(folder / s) for s in c["c_sources"]],
+                                      "-o", str(out / f"harness_{cfg}_asan_native"), "-lm"]
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
         futures = {k: pool.submit(run, cmd) for k, cmd in jobs.items()}
@@ -237,7 +246,7 @@ def test_every_c_source_compiles_strictly(builds, manifest):
             n += 1
             assert res.returncode == 0, f"{' '.join(builds['cmds'][key])}\n{res.stderr[-3000:]}"
             assert res.stderr.strip() == "", f"{key}: diagnostics:\n{res.stderr[-3000:]}"
-    assert n == sum(len(manifest.config(c)["c_sources"]) + 1 for c in CONFIGS)
+    assert n == sum(len(manifest.config(c)["c_sources"]) + 2 for c in CONFIGS)
 
 
 def test_no_heap_allocation_in_sources(manifest):
@@ -295,11 +304,14 @@ def _sanitizer_env() -> dict:
     return env
 
 
+@pytest.mark.parametrize("kind", ["asan", "asan_native"])
 @pytest.mark.parametrize("cfg", CONFIGS)
-def test_harness_under_asan_ubsan_matches_ctypes(builds, cases, cfg):
-    res = builds[("asan", cfg)]
-    assert res.returncode == 0, f"{' '.join(builds['cmds'][('asan', cfg)])}\n{res.stderr[-3000:]}"
-    exe = builds["dir"] / f"harness_{cfg}_asan"
+def test_harness_under_asan_ubsan_matches_ctypes(builds, cases, cfg, kind):
+    """Plain C (no -march) and the runtime's -march=native build (the kernel's AVX2 path on an
+    AVX2 machine), each under ASan and UBSan, against ctypes."""
+    res = builds[(kind, cfg)]
+    assert res.returncode == 0, f"{' '.join(builds['cmds'][(kind, cfg)])}\n{res.stderr[-3000:]}"
+    exe = builds["dir"] / f"harness_{cfg}_{kind}"
     proc = run([str(exe), str(cases[cfg]["input"])], env=_sanitizer_env(), timeout=300)
     assert proc.returncode == 0, f"harness exited {proc.returncode}:\n{proc.stderr[-4000:]}"
     assert not SANITIZER_REPORT.search(proc.stderr), proc.stderr[-4000:]

@@ -32,8 +32,8 @@ CONFIGS = ("camera_in_hand", "fixed_camera")
 
 def test_tile_entries_cover_the_upper_triangle():
     for p in (3, 8, 24, 120, 147, 336):
-        assert p * (p + 1) // 2 <= _tile_entries(p) <= p * (p + 1) // 2 + 24 * p
-    assert _tile_entries(120) == 7800
+        assert p * (p + 1) // 2 <= _tile_entries(p) <= p * (p + 1) // 2 + 32 * p // 4 + 32
+    assert _tile_entries(120) == 7680
 
 
 def test_counts_grow_as_the_algorithm_says():
