@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .law_loop import LawOptions, LawState, law_command, recorded_estimate, theta_rate
-from .sampled import SAMPLED_ROW_KEYS, exact_gamma_update, initial_aux
+from .sampled import HeldLoopDriver, exact_gamma_update, initial_aux
 from .sampling import AUX, N_JOINTS, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
 
 __all__ = ["LawSampledState", "PythonLawSampledLoop", "excitation_command", "expm",
@@ -102,7 +102,7 @@ def transpose_hold_step(M: Array, L_hat: Array, e: Array, k: float, hold: float)
     return out
 
 
-class PythonLawSampledLoop:
+class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
     """The laws' camera-rate loop (module docstring) on the backend ``be``."""
 
     inverse_iterations = 200
@@ -228,20 +228,3 @@ class PythonLawSampledLoop:
         st.x[N_JOINTS] += dt * 1.0
         return st, info
 
-    def step(self, state: LawSampledState, dt: float, method: str = "rk4"
-             ) -> tuple[LawSampledState, dict[str, Any]]:
-        """One integrator step (the method is irrelevant: q̇ = u is constant over a step)."""
-        with np.errstate(all="ignore"):
-            return self._step(state, dt)
-
-    def evaluate(self, state: LawSampledState) -> dict[str, Any]:
-        return self.step(state, 1e-300)[1]
-
-    def run(self, state: LawSampledState, dt: float, n_steps: int, method: str = "rk4"
-            ) -> tuple[LawSampledState, dict[str, NDArray[Any]]]:
-        rows: dict[str, list[Any]] = {k: [] for k in SAMPLED_ROW_KEYS}
-        for _ in range(n_steps):
-            state, info = self.step(state, dt, method)
-            for key in SAMPLED_ROW_KEYS:
-                rows[key].append(info[key])
-        return state, {k: np.array(v) for k, v in rows.items()}

@@ -19,7 +19,7 @@ Rows logged per step: the kernel's (q, Θ̂, s, u, p, z, p̂, ẑ, scale, projec
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +38,7 @@ from .sampling import (
     visible,
 )
 
-__all__ = ["SAMPLED_ROW_KEYS", "PythonSampledLoop", "SampledState", "exact_gamma_update"]
+__all__ = ["SAMPLED_ROW_KEYS", "HeldLoopDriver", "PythonSampledLoop", "SampledState", "exact_gamma_update"]
 
 COMMANDS = ("transpose", "pseudo_inverse")
 SAMPLED_ROW_KEYS = ("q", "theta_hat", "v_theta", "u", "p", "z", "p_hat", "z_hat", "scale",
@@ -72,7 +72,35 @@ def initial_aux(plan: SamplingPlan, n_points: int) -> NDArray[np.float64]:
     return aux
 
 
-class PythonSampledLoop:
+S = TypeVar("S")
+
+
+class HeldLoopDriver(Generic[S]):
+    """The loop interface of the camera-rate loops over their ``_step``: q̇ = u is constant over
+    an integration step, so the step method is irrelevant."""
+
+    def _step(self, state: S, dt: float) -> tuple[S, dict[str, Any]]:
+        raise NotImplementedError
+
+    def step(self, state: S, dt: float, method: str = "rk4") -> tuple[S, dict[str, Any]]:
+        """One integrator step."""
+        with np.errstate(all="ignore"):
+            return self._step(state, dt)
+
+    def evaluate(self, state: S) -> dict[str, Any]:
+        return self.step(state, 1e-300)[1]
+
+    def run(self, state: S, dt: float, n_steps: int, method: str = "rk4"
+            ) -> tuple[S, dict[str, NDArray[Any]]]:
+        rows: dict[str, list[Any]] = {k: [] for k in SAMPLED_ROW_KEYS}
+        for _ in range(n_steps):
+            state, info = self.step(state, dt, method)
+            for key in SAMPLED_ROW_KEYS:
+                rows[key].append(info[key])
+        return state, {k: np.array(v) for k, v in rows.items()}
+
+
+class PythonSampledLoop(HeldLoopDriver[SampledState]):
     """The camera-rate loop on a backend's functions (every route; the reference of C).
 
     ``command`` is "transpose" (the paper's u = −kΠ̂ᵀe, Θ̂ and Γ adapted unless ``adapt`` is
@@ -197,20 +225,3 @@ class PythonSampledLoop:
         x[:N_JOINTS] = qn
         return SampledState(x, self.n_params, aux), info
 
-    def step(self, state: SampledState, dt: float, method: str = "rk4"
-             ) -> tuple[SampledState, dict[str, Any]]:
-        """One integrator step (the method is irrelevant: q̇ = u is constant over a step)."""
-        with np.errstate(all="ignore"):
-            return self._step(state, dt)
-
-    def evaluate(self, state: SampledState) -> dict[str, Any]:
-        return self.step(state, 1e-300)[1]
-
-    def run(self, state: SampledState, dt: float, n_steps: int, method: str = "rk4"
-            ) -> tuple[SampledState, dict[str, NDArray[Any]]]:
-        rows: dict[str, list[Any]] = {k: [] for k in SAMPLED_ROW_KEYS}
-        for _ in range(n_steps):
-            state, info = self.step(state, dt, method)
-            for key in SAMPLED_ROW_KEYS:
-                rows[key].append(info[key])
-        return state, {k: np.array(v) for k, v in rows.items()}
