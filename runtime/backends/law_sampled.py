@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .law_loop import LawOptions, LawState, law_command, recorded_estimate, theta_rate
-from .sampled import HeldLoopDriver, exact_gamma_update, initial_aux
+from .sampled import HeldLoopDriver, exact_gamma_update, initial_aux, record_frame
 from .sampling import AUX, N_JOINTS, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
 
 __all__ = ["LawSampledState", "PythonLawSampledLoop", "excitation_command", "expm",
@@ -141,14 +141,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         if o.estimator != "frozen":
             capture = (R, xr, J) if L == 0 else self._pose(st.q_hist[src] + noise)
             n_proj = self._estimate(st, (R, xr, J), capture, u, p_use, rows, th, t, h)
-        aux[AUX["u"]:AUX["u"] + N_JOINTS] = u
-        aux[AUX["scale"]], aux[AUX["n_proj"]] = scale, n_proj
-        aux[AUX["n_visible"]] = int(np.sum(vis))
-        aux[off["p_meas"]:off["p_meas"] + NR] = pm
-        aux[off["p_hat"]:off["p_hat"] + NR] = p_hat
-        aux[off["z_hat"]:off["z_hat"] + self.n] = z_hat
-        aux[off["visible"]:off["visible"] + self.n] = vis
-        aux[AUX["frame"]] = frame + 1
+        record_frame(aux, off, u, scale, n_proj, vis, pm, p_hat, z_hat, frame)
 
     def _pose(self, q: Array) -> tuple[Array, Array, Array]:
         R, xr = self.be.fkine(q, self.dh)

@@ -38,7 +38,8 @@ from .sampling import (
     visible,
 )
 
-__all__ = ["SAMPLED_ROW_KEYS", "HeldLoopDriver", "PythonSampledLoop", "SampledState", "exact_gamma_update"]
+__all__ = ["SAMPLED_ROW_KEYS", "HeldLoopDriver", "PythonSampledLoop", "SampledState", "exact_gamma_update",
+           "record_frame"]
 
 COMMANDS = ("transpose", "pseudo_inverse")
 SAMPLED_ROW_KEYS = ("q", "theta_hat", "v_theta", "u", "p", "z", "p_hat", "z_hat", "scale",
@@ -71,6 +72,21 @@ def initial_aux(plan: SamplingPlan, n_points: int) -> NDArray[np.float64]:
     aux[AUX["scale"]] = 1.0
     return aux
 
+
+
+def record_frame(aux: NDArray[np.float64], off: dict[str, int], u: NDArray[np.float64],
+                 scale: float, n_proj: int, vis: NDArray[Any], p_meas: NDArray[np.float64],
+                 p_hat: NDArray[np.float64], z_hat: NDArray[np.float64], frame: int) -> None:
+    """Write one frame's held command and its record into the camera-rate loop's aux block."""
+    NR, n = p_meas.size, vis.size
+    aux[AUX["u"]:AUX["u"] + N_JOINTS] = u
+    aux[AUX["scale"]], aux[AUX["n_proj"]] = scale, n_proj
+    aux[AUX["n_visible"]] = int(np.sum(vis))
+    aux[off["p_meas"]:off["p_meas"] + NR] = p_meas
+    aux[off["p_hat"]:off["p_hat"] + NR] = p_hat
+    aux[off["z_hat"]:off["z_hat"] + n] = z_hat
+    aux[off["visible"]:off["visible"] + n] = vis
+    aux[AUX["frame"]] = frame + 1
 
 S = TypeVar("S")
 
@@ -148,14 +164,7 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
         if self.transpose and self.adapt:
             n_proj = self._estimate(x, R, xr, J, u, p_use, pm, rows, p_hat, z_hat,
                                     float(plan.hold_s[frame]))
-        aux[AUX["u"]:AUX["u"] + N_JOINTS] = u
-        aux[AUX["scale"]], aux[AUX["n_proj"]] = scale, n_proj
-        aux[AUX["n_visible"]] = int(np.sum(vis))
-        aux[o["p_meas"]:o["p_meas"] + NR] = pm
-        aux[o["p_hat"]:o["p_hat"] + NR] = p_hat
-        aux[o["z_hat"]:o["z_hat"] + self.n] = z_hat
-        aux[o["visible"]:o["visible"] + self.n] = vis
-        aux[AUX["frame"]] = frame + 1
+        record_frame(aux, o, u, scale, n_proj, vis, pm, p_hat, z_hat, frame)
 
     def _control(self, R: Any, xr: Any, J: Any, p_use: NDArray[np.float64],
                  rows: NDArray[np.bool_], th: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:

@@ -146,14 +146,19 @@ def test_a_drawer_closed_without_a_run_leaves_nothing(tmp_path) -> None:
         os.waitpid(pid, os.WNOHANG)
 
 
-def test_one_core_draws_every_figure_here(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(figure_jobs, "_usable_cores", lambda: 1)
+def _assert_drawn_in_the_command(tmp_path, monkeypatch) -> None:
+    """A run whose figures are all drawn without forking a figure process."""
     forks: list[int] = []
     monkeypatch.setattr(figure_jobs.os, "fork", lambda: forks.append(1) or os.getpid())
     rc, _, err = run_cli([*RUN, "--out", str(tmp_path / "run")])
     assert rc == 0, err
     assert not forks
     assert _complete_pngs(tmp_path / "run") == set(FIGURES)
+
+
+def test_one_core_draws_every_figure_here(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(figure_jobs, "_usable_cores", lambda: 1)
+    _assert_drawn_in_the_command(tmp_path, monkeypatch)
 
 
 def test_the_figure_process_is_linux_only_and_can_be_turned_off(monkeypatch) -> None:
@@ -171,12 +176,7 @@ def test_the_figure_process_is_linux_only_and_can_be_turned_off(monkeypatch) -> 
 
 def test_macos_draws_every_figure_in_the_command(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(figure_jobs.sys, "platform", "darwin")
-    forks: list[int] = []
-    monkeypatch.setattr(figure_jobs.os, "fork", lambda: forks.append(1) or os.getpid())
-    rc, _, err = run_cli([*RUN, "--out", str(tmp_path / "run")])
-    assert rc == 0, err
-    assert not forks
-    assert _complete_pngs(tmp_path / "run") == set(FIGURES)
+    _assert_drawn_in_the_command(tmp_path, monkeypatch)
 
 
 # --- real signals to a command-line run that draws its figures (Linux: /proc) --------------
