@@ -48,9 +48,11 @@ def _case_figure(case: str, summary: Mapping[str, Any],
     ax[0].set_ylim(0, 1.05)
     ax[0].set_ylabel("success rate (95 % Wilson)")
     grid = np.linspace(0, T, 400)
+    color = {law: f"C{i}" for i, law in enumerate(laws)}    # one colour per law in every panel
     for law in laws:
         t = np.array([time_to(r, "t_1px") if r else math.inf for r in aligned[law]])
-        ax[1].step(grid, [(t <= g).mean() if t.size else 0 for g in grid], where="post", label=law)
+        ax[1].step(grid, [(t <= g).mean() if t.size else 0 for g in grid], where="post", label=law,
+                   color=color[law])
     ax[1].set_xlabel("t (s)")
     ax[1].set_ylabel("fraction of draws below 1 px")
     ax[1].legend(fontsize=8)
@@ -63,7 +65,7 @@ def _case_figure(case: str, summary: Mapping[str, Any],
         a = [r.get("rms_T") if r else None for r in aligned[law]]
         pts = [(y, z) for y, z in zip(b, a, strict=True) if y and z and y > 0 and z > 0]
         if pts:
-            ax[2].scatter(*zip(*pts, strict=True), s=10, label=law)
+            ax[2].scatter(*zip(*pts, strict=True), s=10, label=law, color=color[law])
             everything += [v for pt in pts for v in pt]
     ax[2].set_xscale("log")
     ax[2].set_yscale("log")
@@ -72,7 +74,6 @@ def _case_figure(case: str, summary: Mapping[str, Any],
         ax[2].set_xlim(lim)
         ax[2].set_ylim(lim)
         ax[2].plot(lim, lim, "k--", lw=0.8)
-        ax[2].legend(fontsize=8)
     ax[2].minorticks_off()
     ax[2].set_xlabel(f"RMS at T of {base} (px)")
     ax[2].set_ylabel("RMS at T of the other law, same draw (px)")

@@ -115,7 +115,6 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"cannot store a {type(obj).__name__} as JSON")
 
 
-
 @contextlib.contextmanager
 def atomic_target(path: os.PathLike[str] | str) -> Iterator[BinaryIO]:
     """Open a temporary file beside ``path``; on success fsync and ``os.replace`` it onto ``path``.
