@@ -116,6 +116,12 @@ def test_ctrl_c_while_drawing_stops_the_figure_processes_and_keeps_the_folder_ma
         tmp_path, monkeypatch) -> None:
     made = _drawers(monkeypatch)
     part = tmp_path / "run.partial"
+    real = plots._GEOMETRY["camera_path_3d"]
+
+    def slow(*a, **k):               # the child cannot finish before the Ctrl-C
+        time.sleep(120)
+        return real(*a, **k)
+    monkeypatch.setitem(plots._GEOMETRY, "camera_path_3d", slow)   # inherited by the fork
 
     def interrupted(self):
         deadline = time.monotonic() + 60
@@ -132,7 +138,7 @@ def test_ctrl_c_while_drawing_stops_the_figure_processes_and_keeps_the_folder_ma
     assert d.pid is None
     _complete_pngs(part)                                  # whatever is there is whole
     assert not [p for p in part.iterdir() if p.name.startswith(TMP_PREFIX)]
-    assert len(list(part.glob("*.png"))) < len(FIGURES)   # stopped before the end
+    assert "camera_path_3d" not in _complete_pngs(part)   # stopped before the end
 
 
 @two_cores
