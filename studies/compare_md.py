@@ -9,11 +9,12 @@ from typing import Any
 from vsgen.studies.compare_stats import ADAPTIVE, FROZEN
 from vsgen.studies.report_md import num, table
 
-__all__ = ["law_table", "paired_table", "conclusion", "ALPHA", "SAME_RMS_DEX",
+__all__ = ["law_table", "paired_table", "conclusion", "ALPHA", "SAME_RMS_DEX", "SAME_EFFORT",
            "ADAPTIVE", "FROZEN"]
 
 ALPHA = 0.05            # significance level of the paired tests
 SAME_RMS_DEX = 0.05     # |median log10 RMS ratio| below this (12 %) is "the same RMS"
+SAME_EFFORT = 1.25      # median max|u| ratios within [1/1.25, 1.25] count as the same effort
 
 
 def _ci(x: Any, ci: Any, fmt: str = ".3g") -> str:
@@ -107,6 +108,26 @@ def _case_sentence(summary: Mapping[str, Any], case: str) -> str:
     return words + "."
 
 
+def _effort_sentence(summary: Mapping[str, Any], case: str) -> str | None:
+    """Whether the best law and the reference used the same effort (median max|u|): a law with
+    a larger gain is not shown better by a win at a larger effort."""
+    vs = summary.get("best_vs_reference", {}).get(case)
+    if not vs:
+        return None
+    per, best, ref = summary["per"][case], summary["best"][case], vs["reference"]
+    a, b = (per[law]["max_abs_u"]["median"] for law in (best, ref))
+    if a is None or b is None or not a > 0 or not b > 0:
+        return None
+    ratio = a / b
+    head = (f"On {case} `{best}` used a median max|u| of {num(a, '.3g')} rad/s and `{ref}` "
+            f"{num(b, '.3g')} rad/s (ratio {num(ratio, '.3g')})")
+    if 1 / SAME_EFFORT <= ratio <= SAME_EFFORT:
+        return head + ": the same effort, within a factor 1.25."
+    return (head + ": NOT effort-matched, so the paired test above compares gains as much as "
+            f"laws; an equal-effort comparison scales `{ref}`'s gain by about {num(ratio, '.2g')} "
+            "(`--set controller.ibvs_gain=...`).")
+
+
 def _adaptation_sentence(summary: Mapping[str, Any], case: str) -> str | None:
     pr = summary.get("adaptation", {}).get(case)
     if pr is None:
@@ -130,6 +151,7 @@ def _adaptation_sentence(summary: Mapping[str, Any], case: str) -> str | None:
 def conclusion(summary: Mapping[str, Any]) -> str:
     """The conclusion in plain words: the winner per case, and where adaptation does not help."""
     lines = [f"- {_case_sentence(summary, c)}" for c in summary["cases"]]
+    lines += [f"- {s}" for c in summary["cases"] if (s := _effort_sentence(summary, c))]
     lines += [f"- {s}" for c in summary["cases"] if (s := _adaptation_sentence(summary, c))]
     winners = {summary["best"][c] for c in summary["cases"]} - {None}
     if len(winners) == 1:

@@ -1,6 +1,13 @@
 """Classic IBVS: u = −λ L⁺ e = −λ J_r⁺ L_img⁺ e with the joint-space image Jacobian L of a fixed
 Θ (the true one: ``ibvs_true``; the wrong initial estimate Θ̂(0): ``ibvs_wrong``), saturated,
-and q̇ = u integrated with the scenario's fixed-step method. No Lyapunov function: V is NaN."""
+and q̇ = u integrated with the scenario's fixed-step method. No Lyapunov function: V is NaN.
+
+The ideal loop runs in numpy (:class:`IbvsLoop`, L⁺e by least squares) and, on the C backend,
+in the laws' generated C loop (:class:`CIbvsLoop`): Θ̂ frozen at the Θ used, the matrix L, no
+damping (μ = 0), no transpose phase and no excitation, so that its step −λ(LᵀL)⁻¹Lᵀe is
+−λL⁺e while L has full column rank. Where LᵀL is numerically singular (its Cholesky factor
+fails: L rank deficient to working precision) the C loop stops the run as a failed least
+squares, where the numpy loop would take the minimum-norm step."""
 from __future__ import annotations
 
 import math
@@ -10,12 +17,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vsgen.runtime.backends.base import BackendError
+from vsgen.runtime.backends.law_loop import CLawLoop, LawOptions, LawState
 from vsgen.runtime.laws.base import INFO_KEYS, ROW_KEYS, Controller, LoopFailure, kernel_u_max
 from vsgen.runtime.laws.registry import register
 from vsgen.runtime.laws.sampled import sampled_loop
 from vsgen.runtime.sim.gains import saturate
 
-__all__ = ["IbvsTrue", "IbvsWrong", "IbvsLoop", "IbvsState"]
+__all__ = ["IbvsTrue", "IbvsWrong", "IbvsLoop", "IbvsState", "CIbvsLoop", "ibvs_options"]
 
 _LSQ_FAILED = "image Jacobian not finite (least squares failed)"
 
@@ -100,6 +109,68 @@ class IbvsLoop:
         return IbvsState(q, th), {k: np.array(v) for k, v in rows.items()}
 
 
+def ibvs_options(gain: float, u_max: float | None, epsilon: float, n_params: int) -> LawOptions:
+    """The laws' loop options that make its step IBVS's: Θ̂ frozen, the matrix L, μ = 0, no
+    transpose phase, no excitation (α, ε, the history and S are then unused)."""
+    return LawOptions(k=float(gain), mu=0.0, alpha=1.0, epsilon=float(epsilon),
+                      u_max=kernel_u_max(u_max), matrix="L", estimator="frozen", gauge="none",
+                      history_gain=0.0, history_s=-1.0, excitation_amplitude=0.0,
+                      excitation_s=0.0, switch_px=0.0, k_transpose=0.0,
+                      theta_scale=np.ones(n_params))
+
+
+class CIbvsLoop:
+    """IBVS's ideal loop in the laws' generated C (see the module docstring); a failed step
+    (L rank deficient) raises :class:`LoopFailure` with the rows before it, as
+    :class:`IbvsLoop` does."""
+
+    def __init__(self, be: Any, scenario: Any, theta: NDArray[np.float64], gain: float,
+                 u_max: float | None) -> None:
+        s = scenario
+        self.theta = theta
+        self.c = CLawLoop(be, (s.A_bar, s.R_c, s.p_c, s.x_p), s.dh, s.p_d,
+                          ibvs_options(gain, u_max, s.controller.epsilon, be.n_params))
+
+    def initial_state(self, q0: NDArray[np.float64]) -> LawState:
+        p = self.theta.size
+        return self.c.initial_state(q0, self.theta, np.zeros((p, p)))
+
+    def evaluate(self, state: LawState) -> dict[str, Any]:
+        try:
+            return self.c.evaluate(state)
+        except BackendError as e:
+            raise LoopFailure(f"{_LSQ_FAILED}: {e}") from None
+
+    def step(self, state: LawState, dt: float, method: str = "rk4"
+             ) -> tuple[LawState, dict[str, Any]]:
+        try:
+            return self.c.step(state, dt, method)
+        except BackendError as e:
+            raise LoopFailure(f"{_LSQ_FAILED}: {e}") from None
+
+    def run(self, state: LawState, dt: float, n_steps: int, method: str = "rk4"
+            ) -> tuple[LawState, dict[str, NDArray[Any]]]:
+        """``n_steps`` steps in one C call; after a failure, the chunk again step by step, for
+        the rows before the failing step."""
+        try:
+            return self.c.run(state, dt, n_steps, method)
+        except BackendError:
+            pass
+        rows: dict[str, list[Any]] = {k: [] for k in ROW_KEYS}
+        for j in range(n_steps):
+            try:
+                new, info = self.step(state, dt, method)
+            except LoopFailure as f:
+                raise LoopFailure(f.detail, j, {k: np.array(v) for k, v in rows.items()}) from None
+            rows["q"].append(state.q.copy())
+            rows["theta_hat"].append(state.theta_hat.copy())
+            rows["v_theta"].append(math.nan)
+            for k in (*INFO_KEYS, "scale", "proj_active"):
+                rows[k].append(info[k])
+            state = new
+        return state, {k: np.array(v) for k, v in rows.items()}   # pragma: no cover (C retried)
+
+
 class _Ibvs(Controller):
     """IBVS with a fixed Θ; subclasses choose which."""
 
@@ -111,13 +182,16 @@ class _Ibvs(Controller):
         if self.scenario.sensing.active:
             return sampled_loop(self, "pseudo_inverse", k=ctl.ibvs_gain, u_max=kernel_u_max(ctl.u_max),
                                 theta_used=self._theta_used())
-        return IbvsLoop(self.be, self.scenario, self._theta_used(), ctl.ibvs_gain, ctl.u_max)
+        args = (self.be, self.scenario, self._theta_used(), ctl.ibvs_gain, ctl.u_max)
+        return CIbvsLoop(*args) if getattr(self.be, "name", "") == "c" else IbvsLoop(*args)
 
     def initial_state(self, loop: Any) -> Any:
+        q0 = np.array(self.scenario.q0, dtype=float)
         if self.scenario.sensing.active:
-            return loop.initial_state(np.array(self.scenario.q0, dtype=float),
-                                      self._theta_used().copy(), np.eye(self.be.n_params))
-        return IbvsState(np.array(self.scenario.q0, dtype=float), self._theta_used())
+            return loop.initial_state(q0, self._theta_used().copy(), np.eye(self.be.n_params))
+        if isinstance(loop, CIbvsLoop):
+            return loop.initial_state(q0)
+        return IbvsState(q0, self._theta_used())
 
     def stability(self) -> tuple[float, str]:
         st, be = self.start, self.be

@@ -151,6 +151,17 @@ def test_the_conclusion_follows_the_numbers():
     assert "8 of 48 runs are missing" in md.conclusion(partial)
 
 
+def test_the_conclusion_says_whether_the_best_law_and_ibvs_used_the_same_effort():
+    recs = _records(1.0)
+    same = md.conclusion(summarise(recs, ["S1"], LAWS4, 12, "adaptive"))
+    assert "the same effort" in same and "NOT effort-matched" not in same
+    for r in recs:                        # mutation: IBVS at a fifth of the others' effort
+        if r["law"] == "ibvs_wrong":
+            r["max_abs_u"] = 0.2
+    low = md.conclusion(summarise(recs, ["S1"], LAWS4, 12, "adaptive"))
+    assert "NOT effort-matched" in low and "(ratio 5)" in low and "about 5" in low
+
+
 def test_tables_show_intervals_and_never():
     s = summarise(_records(1.0), ["S1"], LAWS4, 12, "adaptive")
     t = md.law_table(s, "S1")
