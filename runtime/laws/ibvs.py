@@ -5,9 +5,8 @@ and q̇ = u integrated with the scenario's fixed-step method. No Lyapunov functi
 The ideal loop runs in numpy (:class:`IbvsLoop`, L⁺e by least squares) and, on the C backend,
 in the laws' generated C loop (:class:`CIbvsLoop`): Θ̂ frozen at the Θ used, the matrix L, no
 damping (μ = 0), no transpose phase and no excitation, so that its step −λ(LᵀL)⁻¹Lᵀe is
-−λL⁺e while L has full column rank. Where LᵀL is numerically singular (its Cholesky factor
-fails: L rank deficient to working precision) the C loop stops the run as a failed least
-squares, where the numpy loop would take the minimum-norm step."""
+−λL⁺e while L has full column rank. A step where LᵀL is numerically singular (its Cholesky
+factor fails) is taken by least squares as in the numpy loop."""
 from __future__ import annotations
 
 import math
@@ -120,9 +119,10 @@ def ibvs_options(gain: float, u_max: float | None, epsilon: float, n_params: int
 
 
 class CIbvsLoop:
-    """IBVS's ideal loop in the laws' generated C (see the module docstring); a failed step
-    (L rank deficient) raises :class:`LoopFailure` with the rows before it, as
-    :class:`IbvsLoop` does."""
+    """IBVS's ideal loop in the laws' generated C (see the module docstring). A step the C
+    cannot take (LᵀL numerically singular: L rank deficient to working precision, e.g. at a
+    kinematic singularity of the arm) is taken by :class:`IbvsLoop` (least squares, the
+    minimum-norm step) from the same state, so the motion is IbvsLoop's there too."""
 
     def __init__(self, be: Any, scenario: Any, theta: NDArray[np.float64], gain: float,
                  u_max: float | None) -> None:
@@ -130,6 +130,7 @@ class CIbvsLoop:
         self.theta = theta
         self.c = CLawLoop(be, (s.A_bar, s.R_c, s.p_c, s.x_p), s.dh, s.p_d,
                           ibvs_options(gain, u_max, s.controller.epsilon, be.n_params))
+        self.lsq = IbvsLoop(be, s, theta, gain, u_max)
 
     def initial_state(self, q0: NDArray[np.float64]) -> LawState:
         p = self.theta.size
@@ -138,20 +139,24 @@ class CIbvsLoop:
     def evaluate(self, state: LawState) -> dict[str, Any]:
         try:
             return self.c.evaluate(state)
-        except BackendError as e:
-            raise LoopFailure(f"{_LSQ_FAILED}: {e}") from None
+        except BackendError:
+            return self.lsq.evaluate(IbvsState(state.q.copy(), self.theta))
 
     def step(self, state: LawState, dt: float, method: str = "rk4"
              ) -> tuple[LawState, dict[str, Any]]:
         try:
             return self.c.step(state, dt, method)
-        except BackendError as e:
-            raise LoopFailure(f"{_LSQ_FAILED}: {e}") from None
+        except BackendError:
+            q, info = self.lsq.step(IbvsState(state.q.copy(), self.theta), dt, method)
+        new = state.copy()
+        new.x[:q.q.size] = q.q
+        new.x[q.q.size] = state.t + dt
+        return new, info
 
     def run(self, state: LawState, dt: float, n_steps: int, method: str = "rk4"
             ) -> tuple[LawState, dict[str, NDArray[Any]]]:
-        """``n_steps`` steps in one C call; after a failure, the chunk again step by step, for
-        the rows before the failing step."""
+        """``n_steps`` steps in one C call; if one of them fails there, the chunk again step by
+        step (each failing step by least squares)."""
         try:
             return self.c.run(state, dt, n_steps, method)
         except BackendError:
@@ -168,7 +173,7 @@ class CIbvsLoop:
             for k in (*INFO_KEYS, "scale", "proj_active"):
                 rows[k].append(info[k])
             state = new
-        return state, {k: np.array(v) for k, v in rows.items()}   # pragma: no cover (C retried)
+        return state, {k: np.array(v) for k, v in rows.items()}
 
 
 class _Ibvs(Controller):

@@ -51,32 +51,42 @@ def test_a_different_gain_is_a_different_motion() -> None:
     assert np.max(np.abs(a.q - b.q)) > 1e-6
 
 
-def test_a_rank_deficient_l_stops_the_run_as_a_failed_least_squares() -> None:
+def test_where_least_squares_fails_too_the_run_stops_with_the_rows_before() -> None:
+    """Θ used = 0: no finite L (the predicted depths are 0); the C step fails, the
+    least-squares step fails as well, and the loop raises IbvsLoop's failure at step 0."""
     ctl = _controller("ibvs_wrong")
     s = ctl.scenario
-    dead = CIbvsLoop(ctl.be, s, np.zeros_like(ctl._theta_used()), 1.0, None)   # L = 0
+    dead = CIbvsLoop(ctl.be, s, np.zeros_like(ctl._theta_used()), 1.0, None)
     with pytest.raises(LoopFailure, match="least squares") as e:
         dead.run(dead.initial_state(np.array(s.q0, float)), DT, 20)
     assert e.value.at == 0 and e.value.logs is not None and len(e.value.logs["q"]) == 0
+    with pytest.raises(LoopFailure, match="least squares"):
+        dead.lsq.run(IbvsState(np.array(s.q0, float), dead.theta), DT, 20)
 
 
-def test_a_failure_inside_a_chunk_keeps_the_rows_before_it(monkeypatch) -> None:
+def test_a_chunk_with_failing_c_steps_is_the_least_squares_motion(monkeypatch) -> None:
+    """The C run fails, the replay's C steps fail from the 8th on: those are taken by least
+    squares, and the chunk is IbvsLoop's motion (a mutation of the fallback fails here)."""
     ctl = _controller("ibvs_wrong")
+    s = ctl.scenario
     loop = ctl.loop()
     state = ctl.initial_state(loop)
     real_step, calls = CLawLoop.step, []
 
     def failing_run(self, *a, **k):
-        raise BackendError("laws sim_run failed (code 3): matrix not positive definite")
+        raise BackendError("laws sim_run failed (code 7): not positive definite")
 
     def step(self, st, dt, method="rk4"):
         calls.append(st.t)
         if len(calls) > 7:
-            raise BackendError("laws sim_step failed (code 3): matrix not positive definite")
+            raise BackendError("laws sim_step failed (code 7): not positive definite")
         return real_step(self, st, dt, method)
     monkeypatch.setattr(CLawLoop, "run", failing_run)
     monkeypatch.setattr(CLawLoop, "step", step)
-    with pytest.raises(LoopFailure) as e:
-        loop.run(state, DT, 20)
-    assert e.value.at == 7 and len(e.value.logs["q"]) == 7
-    np.testing.assert_array_equal(e.value.logs["q"][0], state.q)
+    end, rows = loop.run(state, DT, 20)
+    py = IbvsLoop(ctl.be, s, ctl._theta_used(), s.controller.ibvs_gain, s.controller.u_max)
+    ref, ref_rows = py.run(IbvsState(np.array(s.q0, float), ctl._theta_used()), DT, 20)
+    assert len(calls) == 20 and end.t == pytest.approx(20 * DT)
+    np.testing.assert_allclose(end.q, ref.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rows["u"], ref_rows["u"], rtol=1e-9, atol=1e-12)
+    assert np.max(np.abs(end.q - state.q)) > 1e-5                 # it moved
