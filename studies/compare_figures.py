@@ -33,30 +33,38 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _case_figure(case: str, summary: Mapping[str, Any],
-                 aligned: Mapping[str, Sequence[Mapping[str, Any] | None]], T: float) -> Any:
-    laws = list(summary["laws"])
-    per = summary["per"][case]
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+def _success_panel(ax: Any, laws: list[str], per: Mapping[str, Any],
+                   color: Mapping[str, str]) -> None:
+    """Success rate with its Wilson interval; under each bar, the law's median max|u| (the
+    effort it spent against the common u_max budget)."""
     x = np.arange(len(laws))
     rate = np.array([per[law]["success_rate"] or 0.0 for law in laws])
     lo = np.array([per[law]["success_ci"][0] for law in laws])
     hi = np.array([per[law]["success_ci"][1] for law in laws])
     err = [np.maximum(rate - lo, 0), np.maximum(hi - rate, 0)]
-    ax[0].bar(x, rate, yerr=err, capsize=4, color="tab:blue", alpha=0.7)
-    ax[0].set_xticks(x, laws, rotation=30, ha="right")
-    ax[0].set_ylim(0, 1.05)
-    ax[0].set_ylabel("success rate (95 % Wilson)")
+    ax.bar(x, rate, yerr=err, capsize=4, color=[color[law] for law in laws], alpha=0.7)
+    effort = [per[law]["max_abs_u"]["median"] for law in laws]
+    ax.set_xticks(x, [law if u is None else f"{law}\nmax|u| {u:.2g}"
+                      for law, u in zip(laws, effort, strict=True)], rotation=30, ha="right")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate (95 % Wilson)")
+
+
+def _time_panel(ax: Any, laws: list[str], aligned: Mapping[str, Sequence[Mapping[str, Any] | None]],
+                T: float, color: Mapping[str, str]) -> None:
     grid = np.linspace(0, T, 400)
-    color = {law: f"C{i}" for i, law in enumerate(laws)}    # one colour per law in every panel
     for law in laws:
         t = np.array([time_to(r, "t_1px") if r else math.inf for r in aligned[law]])
-        ax[1].step(grid, [(t <= g).mean() if t.size else 0 for g in grid], where="post", label=law,
-                   color=color[law])
-    ax[1].set_xlabel("t (s)")
-    ax[1].set_ylabel("fraction of draws below 1 px")
-    ax[1].legend(fontsize=8)
-    base = summary["baseline"]
+        ax.step(grid, [(t <= g).mean() if t.size else 0 for g in grid], where="post", label=law,
+                color=color[law])
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("fraction of draws below 1 px")
+    ax.legend(fontsize=8)
+
+
+def _paired_panel(ax: Any, laws: list[str], base: str,
+                  aligned: Mapping[str, Sequence[Mapping[str, Any] | None]],
+                  color: Mapping[str, str]) -> None:
     b = [r.get("rms_T") if r else None for r in aligned[base]]
     everything: list[float] = []
     for law in laws:
@@ -65,22 +73,37 @@ def _case_figure(case: str, summary: Mapping[str, Any],
         a = [r.get("rms_T") if r else None for r in aligned[law]]
         pts = [(y, z) for y, z in zip(b, a, strict=True) if y and z and y > 0 and z > 0]
         if pts:
-            ax[2].scatter(*zip(*pts, strict=True), s=10, label=law, color=color[law])
+            ax.scatter(*zip(*pts, strict=True), s=10, label=law, color=color[law])
             everything += [v for pt in pts for v in pt]
-    ax[2].set_xscale("log")
-    ax[2].set_yscale("log")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
     if everything:       # the same decades on both axes, so the diagonal is y = x
         lim = (min(everything) / 3, max(everything) * 3)
-        ax[2].set_xlim(lim)
-        ax[2].set_ylim(lim)
-        ax[2].plot(lim, lim, "k--", lw=0.8)
-    ax[2].minorticks_off()
-    ax[2].set_xlabel(f"RMS at T of {base} (px)")
-    ax[2].set_ylabel("RMS at T of the other law, same draw (px)")
-    ax[2].legend(fontsize=8)
-    fig.suptitle(f"{case}: {summary['runs']} paired draws, one u_max budget")
+        ax.set_xlim(lim)
+        ax.set_ylim(lim)
+        ax.plot(lim, lim, "k--", lw=0.8)
+    ax.minorticks_off()
+    ax.set_xlabel(f"RMS at T of {base} (px)")
+    ax.set_ylabel("RMS at T of the other law, same draw (px)")
+    ax.legend(fontsize=8)
+
+
+def _case_figure(case: str, summary: Mapping[str, Any],
+                 aligned: Mapping[str, Sequence[Mapping[str, Any] | None]], T: float) -> Any:
+    laws = list(summary["laws"])
+    color = {law: f"C{i}" for i, law in enumerate(laws)}    # one colour per law in every panel
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))
+    _success_panel(ax[0], laws, summary["per"][case], color)
+    _time_panel(ax[1], laws, aligned, T, color)
+    _paired_panel(ax[2], laws, summary["baseline"], aligned, color)
+    fig.suptitle(f"{case}: {summary['runs']} paired draws, one u_max budget "
+                 f"({_budget(summary.get('u_max'))} rad/s)")
     fig.tight_layout()
     return fig
+
+
+def _budget(x: Any) -> str:
+    return "none" if x is None else f"{float(x):g}"
 
 
 def write_figures(records: Sequence[Mapping[str, Any]], summary: Mapping[str, Any],
