@@ -131,9 +131,11 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     _codegen(c_fns, f"{prefix}_functions", folder)
     subs, blk = _kernel_subs(m, fns["core"], c_fns, prefix, blocks, n_joints)
     _write_template("kernel", subs, folder / prefix)
-    _write_template("sensing", dict(subs, GUARD=f"{prefix.upper()}_SENSING_H",
-                                    SENSING_HEADER=f"{prefix}_sensing.h"), folder / prefix)
-    laws_entry = _write_laws(subs, folder / prefix)
+    sens_subs = dict(subs, GUARD=f"{prefix.upper()}_SENSING_H",
+                     SENSING_HEADER=f"{prefix}_sensing.h")
+    sens_subs["SAMPLING_CORE"] = _fragment("sampling_core", sens_subs)
+    _write_template("sensing", sens_subs, folder / prefix)
+    laws_entry, law_sensing_entry = _write_laws(sens_subs, folder / prefix)
     (folder / "numpy_functions.py").write_text(numpy_printer.module(m, PREAMBLE))
     par = m.param
     return {
@@ -147,6 +149,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         "functions": {name: dict(_signature(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
         "kernel": _kernel_entry(subs, blk, prefix),
         "laws": laws_entry,
+        "law_sensing": law_sensing_entry,
         "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
                    "group": e.group} for j, e in enumerate(par.entries)],
         "theta1": [list(map(int, idx)) for idx in par.theta1],
@@ -155,8 +158,13 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
 
 
 # the C files of a configuration: CasADi's functions, the paper's kernel, its camera-rate
-# loop, and the laws beyond the paper's
-C_PARTS = ("functions", "kernel", "sensing", "laws")
+# loop, the laws beyond the paper's and their camera-rate loop
+C_PARTS = ("functions", "kernel", "sensing", "laws", "law_sensing")
+
+
+def _fragment(name: str, subs: dict[str, Any]) -> str:
+    """templates/<name>.c.in (C shared by two generated files) filled with ``subs``."""
+    return Template((TEMPLATES / f"{name}.c.in").read_text()).substitute(subs).rstrip("\n")
 
 
 def _write_template(name: str, subs: dict[str, Any], stem: Path) -> None:
@@ -222,16 +230,26 @@ def _kernel_entry(subs: dict[str, Any], blk: Blocks, prefix: str) -> dict[str, A
                        for code, suffix, what in layout.ERRORS}}
 
 
-def _write_laws(subs: dict[str, Any], stem: Path) -> dict[str, Any]:
-    """The laws' closed loop (templates/laws.*.in) and its manifest entry."""
+def _write_laws(subs: dict[str, Any], stem: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The laws' closed loop (templates/laws.*.in), their camera-rate loop
+    (templates/law_sensing.*.in) and the two manifest entries; ``subs`` the sensing file's."""
     prefix = subs["PREFIX"]
     blk = laws.resolve(subs["SIZES"])
     private, public = laws.c_layout(prefix, blk)
     law_subs = dict(subs, GUARD=f"{prefix.upper()}_LAWS_H", LAWS_HEADER=f"{prefix}_laws.h",
                     LAWS_LAYOUT=private, LAWS_HEADER_LAYOUT=public,
                     LAWS_LAYOUT_HASH=layout.layout_hash(blk), LAWS_CODES=laws.c_codes(prefix))
+    law_subs["LAWS_CORE"] = _fragment("laws_core", law_subs)
     _write_template("laws", law_subs, stem)
-    return laws.manifest_entry(prefix, blk, layout.total(blk["work"]), subs["CASADI_IW"] + 1)
+    work = laws.resolve_sampled(subs["SIZES"])
+    sampled = laws.sampled_manifest_entry(prefix, work, subs["CASADI_IW"] + 1)
+    _write_template("law_sensing", dict(
+        law_subs, GUARD=f"{prefix.upper()}_LAW_SENSING_H",
+        LAW_SENSING_HEADER=f"{prefix}_law_sensing.h",
+        LAW_SENSING_LAYOUT=layout.c_defines("SW", work, comment=True),
+        LAW_SENSING_LAYOUT_HASH=sampled["layout_hash"]), stem)
+    entry = laws.manifest_entry(prefix, blk, layout.total(blk["work"]), subs["CASADI_IW"] + 1)
+    return entry, sampled
 
 
 def generate(out: Path, n_points: int = 4, blocks: Table | None = None,

@@ -41,6 +41,18 @@ WORK: tuple[Entry, ...] = (
     ("casadi", "CASADI_W"),
     ("k1", "NX"), ("k2", "NX"), ("k3", "NX"), ("k4", "NX"), ("xs", "NX"),
 )
+# the camera-rate loop's work (law_sensing.c): the ideal loop's WORK (its shared routines use
+# those offsets), then these entries. Pose "now" at the frame's joint reading sits in R_r, x_r,
+# J_r; the capture pose (the reading when the image was taken) here.
+SAMPLED_WORK: tuple[Entry, ...] = WORK + (
+    ("qm", "NJ"), ("qc", "NJ"), ("R_cap", "9"), ("x_cap", "3"), ("J_cap", "6 * NJ"),
+    ("p_true", "NR"), ("z_true", "N"), ("p_meas", "NR"), ("p_use", "NR"),
+    ("p_hat_cap", "NR"), ("z_hat_cap", "N"), ("th0", "P"), ("L_hat", "NR * NJ"),
+    ("W_discard", "NR * P"), ("dx", "NX"),
+    ("GY", "NR * P"), ("GX", "NR * P"), ("GM", "NR * NR"),          # the exact Gamma update
+    ("EX", "(NR + 1) * (NR + 1)"), ("ET", "(NR + 1) * (NR + 1)"),   # the transpose flow's expm:
+    ("EO", "(NR + 1) * (NR + 1)"), ("ES", "(NR + 1) * (NR + 1)"),   # X, term, sum, product
+)
 BLOCKS: dict[str, tuple[Entry, ...]] = {"params": PARAMS, "state": STATE, "info": INFO,
                                         "work": WORK}
 C_PREFIX = {"params": "LP", "state": "LS", "info": "LI", "work": "LW"}
@@ -61,7 +73,10 @@ ERRORS: tuple[tuple[int, str, str], ...] = (
     (6, "REGRESSORS", "regressors or depth_regressor"),
     (7, "SINGULAR", "damped normal equations not positive definite (mu = 0, M rank deficient)"),
     (8, "METHOD", "unknown integration method"), (9, "ARGUMENT", "invalid argument"),
+    (10, "GAMMA_UPDATE", "the frame's Gamma update: I/(2h) + Wbar Gamma Wbar' not positive "
+                         "definite (a non-finite or indefinite Gamma)"),
 )
+EXPM_TERMS = 18            # the Taylor terms of the transpose flow's matrix exponential
 
 
 def resolve(sizes: Mapping[str, int]) -> dict[str, list[dict[str, int | str]]]:
@@ -69,6 +84,12 @@ def resolve(sizes: Mapping[str, int]) -> dict[str, list[dict[str, int | str]]]:
     state = layout.resolve(STATE, sizes)
     full = dict(sizes, NX=layout.total(state))
     return {name: layout.resolve(entries, full) for name, entries in BLOCKS.items()}
+
+
+def resolve_sampled(sizes: Mapping[str, int]) -> list[dict[str, int | str]]:
+    """Offsets and sizes of the camera-rate loop's work block."""
+    full = dict(sizes, NX=layout.total(layout.resolve(STATE, sizes)))
+    return layout.resolve(SAMPLED_WORK, full)
 
 
 def c_layout(prefix: str, blocks: Mapping[str, list[dict[str, int | str]]]) -> tuple[str, str]:
@@ -85,6 +106,7 @@ def c_codes(prefix: str) -> str:
              for opt, values in OPTIONS.items() for code, value in enumerate(values)]
     lines += [f"#define {prefix}_LAWS_{name.upper()} {code}" for name, code in METHODS]
     lines.append(f"#define {prefix}_LAWS_INVERSE_ITERATIONS {INVERSE_ITERATIONS}")
+    lines.append(f"#define {prefix}_LAWS_EXPM_TERMS {EXPM_TERMS}")
     lines += [f"#define {prefix}_LAWS_ERR_{suffix} {code}  /* {what} */"
               for code, suffix, what in ERRORS]
     return "\n".join(lines)
@@ -101,3 +123,11 @@ def manifest_entry(prefix: str, blocks: dict[str, list[dict[str, int | str]]],
             "errors": {str(code): what for code, _, what in ERRORS},
             "inverse_iterations": INVERSE_ITERATIONS,
             "entry": f"{prefix}_laws_sim_run"}
+
+
+def sampled_manifest_entry(prefix: str, work: list[dict[str, int | str]],
+                           iwork_size: int) -> dict[str, Any]:
+    """The manifest's ``law_sensing`` entry (the laws' camera-rate loop) of a configuration."""
+    return {"work": work, "layout_hash": layout.layout_hash({"work": work}),
+            "work_size": layout.total(work), "iwork_size": iwork_size,
+            "expm_terms": EXPM_TERMS, "entry": f"{prefix}_law_sensing_run"}

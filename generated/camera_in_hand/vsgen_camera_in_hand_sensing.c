@@ -55,35 +55,14 @@ static int call(casadi_fn f, const double** arg, double** res, double* work, lon
   return f(arg, res, iwork, work + W_CASADI, 0);
 }
 
-/* R_r, x_r (and J_r if J) of the joints q */
-static int kinematics(const double* params, const double* q, double* R, double* xr, double* J,
-                      double* work, long long* iwork) {
-  const double* arg[5];
-  double* res[2];
-  arg[0] = q; arg[1] = PAR(PRE); arg[2] = PAR(POST); arg[3] = PAR(OFFSET);
-  arg[4] = 0;
-  res[0] = R; res[1] = xr;
-  if (call(vsgen_camera_in_hand_fkine, arg, res, work, iwork) != 0) return vsgen_camera_in_hand_ERR_FKINE;
-  if (!J) return 0;
-  res[0] = J;
-  if (call(vsgen_camera_in_hand_jacob0, arg, res, work, iwork) != 0) return vsgen_camera_in_hand_ERR_JACOB0;
-  return 0;
-}
-
-static int true_pixels(const double* params, const double* R, const double* xr, double* p,
-                       double* z, double* work, long long* iwork) {
-  const double* arg[6];
-  double* res[2];
-  arg[0] = PAR(A_BAR); arg[1] = PAR(R_C); arg[2] = PAR(P_C); arg[3] = PAR(X_P);
-  arg[4] = R; arg[5] = xr;
-  res[0] = p; res[1] = z;
-  return call(vsgen_camera_in_hand_pixels, arg, res, work, iwork) != 0 ? vsgen_camera_in_hand_ERR_PIXELS : 0;
-}
-
+/* Template: derive/templates/sampling_core.c.in, the camera model and the exact Gamma update
+ * the camera-rate loops of the paper's law (sensing.c) and of the laws beyond it
+ * (law_sensing.c) share; vsgen derive writes it into both files. Needs P, NR, NPTS, NQ and the
+ * sensing header's SENS_ offsets. */
 /* what frame n delivers from the true pixels pt: lens, noise, quantization */
-static void measure(const double* params, const double* sensing, const double* pt,
+static void measure(const double* A, const double* sensing, const double* pt,
                     const double* noise, double* pm) {
-  const double* A = PAR(A_BAR);                  /* 2 x 3 column-major: [a b c0; 0 d c1] */
+  /* A: A_bar, 2 x 3 column-major: [a b c0; 0 d c1] */
   const double k1 = sensing[vsgen_camera_in_hand_SENS_K1], k2 = sensing[vsgen_camera_in_hand_SENS_K2];
   const double qz = sensing[vsgen_camera_in_hand_SENS_QUANT];
   int i;
@@ -105,60 +84,38 @@ static void measure(const double* params, const double* sensing, const double* p
   }
 }
 
-/* u of (27) at the measured state, saturated, then scaled into qd_max; returns the scale */
-static int command(const double* params, const double* R, const double* xr, const double* J,
-                   const double* p_use, const double* theta_hat, const double* qd_max,
-                   double* u, double* scale, double* work, long long* iwork) {
-  const double* arg[7];
-  double* res[1];
-  const double u_max = *PAR(U_MAX);
-  double umax = 0.0, s2 = 1.0;
+/* which features frame's pixels pm show (all unless on_fov_exit = "continue": inside the
+ * image), vis 1/0 per feature; p_use the pixels the law sees (p_d in a hidden feature's rows);
+ * returns how many are visible */
+static int visible_features(const double* sensing, const double* pm, const double* p_d,
+                            double* vis, double* p_use) {
+  const int cont = sensing[vsgen_camera_in_hand_SENS_FOV_CONTINUE] != 0.0;
+  const double W = sensing[vsgen_camera_in_hand_SENS_WIDTH], H = sensing[vsgen_camera_in_hand_SENS_HEIGHT];
+  int i, r, n_vis = 0;
+  for (i = 0; i < NPTS; ++i) {
+    const double uu = pm[2 * i], vv = pm[2 * i + 1];
+    vis[i] = (!cont || (uu >= 0.0 && uu <= W && vv >= 0.0 && vv <= H)) ? 1.0 : 0.0;
+    n_vis += vis[i] != 0.0;
+  }
+  for (r = 0; r < NR; ++r) p_use[r] = vis[r / 2] != 0.0 ? pm[r] : p_d[r];
+  return n_vis;
+}
+
+/* u scaled uniformly into the joint-rate limits qd_max (none when NULL); *scale times it */
+static void limit_rates(const double* qd_max, double* u, double* scale) {
+  double s2 = 1.0;
   int j;
-  arg[0] = R; arg[1] = xr; arg[2] = J; arg[3] = p_use; arg[4] = PAR(P_D); arg[5] = theta_hat;
-  arg[6] = PAR(K);
-  res[0] = u;
-  if (call(vsgen_camera_in_hand_control, arg, res, work, iwork) != 0) return vsgen_camera_in_hand_ERR_CORE;
-  for (j = 0; j < NQ; ++j) umax = fabs(u[j]) > umax ? fabs(u[j]) : umax;
-  *scale = (u_max > 0.0 && umax > u_max) ? u_max / umax : 1.0;
-  for (j = 0; j < NQ; ++j) u[j] *= *scale;
   if (qd_max)
     for (j = 0; j < NQ; ++j)
       if (fabs(u[j]) > qd_max[j] && qd_max[j] / fabs(u[j]) < s2) s2 = qd_max[j] / fabs(u[j]);
   for (j = 0; j < NQ; ++j) u[j] *= s2;
   *scale *= s2;
-  return 0;
 }
 
-/* the Gamma-weighted projection of (44) on td, dense (as the Python reference) */
-static int project(const double* Gamma, const double* Zd, const double* z_hat, double eps,
-                   double* td, double* sigma, double* Ga) {
-  int i, j, l, count = 0;
-  for (i = 0; i < NPTS; ++i) {
-    double slope = 0.0, denom = 0.0, sc;
-    sigma[i] = 0.0;
-    if (z_hat[i] > eps) continue;
-    for (j = 0; j < P; ++j) slope += Zd[(long)j * NPTS + i] * td[j];
-    if (slope >= 0.0) continue;
-    for (l = 0; l < P; ++l) {
-      double acc = 0.0;
-      for (j = 0; j < P; ++j) acc += Gamma[(long)j * P + l] * Zd[(long)j * NPTS + i];
-      Ga[l] = acc;
-    }
-    for (j = 0; j < P; ++j) denom += Zd[(long)j * NPTS + i] * Ga[j];
-    if (denom <= 0.0) continue;
-    sc = slope / denom;
-    for (j = 0; j < P; ++j) td[j] -= sc * Ga[j];
-    sigma[i] = sc;
-    ++count;
-  }
-  return count;
-}
-
-/* Gamma <- Gamma - Y' (I/(2h) + Y Wb')^-1 Y, Y = Wb Gamma (Cholesky of the 2N x 2N matrix) */
-static int gamma_update(double* Gamma, const double* Wb, double h, double* work) {
-  double* Y = work + W_Y;
-  double* X = work + W_X;
-  double* M = work + W_M;
+/* Gamma <- Gamma - Y' (I/(2h) + Y Wb')^-1 Y, Y = Wb Gamma (Cholesky of the 2N x 2N matrix);
+ * Y, X: NR x P scratch, M: NR x NR. Returns 0, or 1 when that matrix is not positive definite. */
+static int gamma_update(double* Gamma, const double* Wb, double h, double* Y, double* X,
+                        double* M) {
   int r, c, i, j, l;
   for (j = 0; j < P; ++j)
     for (r = 0; r < NR; ++r) {
@@ -175,7 +132,7 @@ static int gamma_update(double* Gamma, const double* Wb, double h, double* work)
   for (c = 0; c < NR; ++c) {                     /* M = L L' in place (lower triangle) */
     double d = M[c * NR + c];
     for (l = 0; l < c; ++l) d -= M[l * NR + c] * M[l * NR + c];
-    if (!(d > 0.0)) return vsgen_camera_in_hand_ERR_GAMMA_UPDATE;
+    if (!(d > 0.0)) return 1;
     d = sqrt(d);
     M[c * NR + c] = d;
     for (r = c + 1; r < NR; ++r) {
@@ -207,6 +164,92 @@ static int gamma_update(double* Gamma, const double* Wb, double h, double* work)
   return 0;
 }
 
+/* the plant over one step: q += dt u, stopped at q_min, q_max (either may be NULL);
+ * at_limit (0/1 per joint) updated; returns how many joints newly reached a limit */
+static int advance_joints(double* q, const double* u, double dt, const double* q_min,
+                          const double* q_max, double* at_limit) {
+  int j, hits = 0;
+  for (j = 0; j < NQ; ++j) {
+    double qn = q[j] + dt * u[j];
+    int clipped = 0;
+    if (q_min && qn < q_min[j]) { qn = q_min[j]; clipped = 1; }
+    if (q_max && qn > q_max[j]) { qn = q_max[j]; clipped = 1; }
+    if (clipped && at_limit[j] == 0.0) ++hits;
+    at_limit[j] = clipped ? 1.0 : 0.0;
+    q[j] = qn;
+  }
+  return hits;
+}
+/* R_r, x_r (and J_r if J) of the joints q */
+static int kinematics(const double* params, const double* q, double* R, double* xr, double* J,
+                      double* work, long long* iwork) {
+  const double* arg[5];
+  double* res[2];
+  arg[0] = q; arg[1] = PAR(PRE); arg[2] = PAR(POST); arg[3] = PAR(OFFSET);
+  arg[4] = 0;
+  res[0] = R; res[1] = xr;
+  if (call(vsgen_camera_in_hand_fkine, arg, res, work, iwork) != 0) return vsgen_camera_in_hand_ERR_FKINE;
+  if (!J) return 0;
+  res[0] = J;
+  if (call(vsgen_camera_in_hand_jacob0, arg, res, work, iwork) != 0) return vsgen_camera_in_hand_ERR_JACOB0;
+  return 0;
+}
+
+static int true_pixels(const double* params, const double* R, const double* xr, double* p,
+                       double* z, double* work, long long* iwork) {
+  const double* arg[6];
+  double* res[2];
+  arg[0] = PAR(A_BAR); arg[1] = PAR(R_C); arg[2] = PAR(P_C); arg[3] = PAR(X_P);
+  arg[4] = R; arg[5] = xr;
+  res[0] = p; res[1] = z;
+  return call(vsgen_camera_in_hand_pixels, arg, res, work, iwork) != 0 ? vsgen_camera_in_hand_ERR_PIXELS : 0;
+}
+
+/* u of (27) at the measured state, saturated, then scaled into qd_max; returns the scale */
+static int command(const double* params, const double* R, const double* xr, const double* J,
+                   const double* p_use, const double* theta_hat, const double* qd_max,
+                   double* u, double* scale, double* work, long long* iwork) {
+  const double* arg[7];
+  double* res[1];
+  const double u_max = *PAR(U_MAX);
+  double umax = 0.0;
+  int j;
+  arg[0] = R; arg[1] = xr; arg[2] = J; arg[3] = p_use; arg[4] = PAR(P_D); arg[5] = theta_hat;
+  arg[6] = PAR(K);
+  res[0] = u;
+  if (call(vsgen_camera_in_hand_control, arg, res, work, iwork) != 0) return vsgen_camera_in_hand_ERR_CORE;
+  for (j = 0; j < NQ; ++j) umax = fabs(u[j]) > umax ? fabs(u[j]) : umax;
+  *scale = (u_max > 0.0 && umax > u_max) ? u_max / umax : 1.0;
+  for (j = 0; j < NQ; ++j) u[j] *= *scale;
+  limit_rates(qd_max, u, scale);
+  return 0;
+}
+
+/* the Gamma-weighted projection of (44) on td, dense (as the Python reference) */
+static int project(const double* Gamma, const double* Zd, const double* z_hat, double eps,
+                   double* td, double* sigma, double* Ga) {
+  int i, j, l, count = 0;
+  for (i = 0; i < NPTS; ++i) {
+    double slope = 0.0, denom = 0.0, sc;
+    sigma[i] = 0.0;
+    if (z_hat[i] > eps) continue;
+    for (j = 0; j < P; ++j) slope += Zd[(long)j * NPTS + i] * td[j];
+    if (slope >= 0.0) continue;
+    for (l = 0; l < P; ++l) {
+      double acc = 0.0;
+      for (j = 0; j < P; ++j) acc += Gamma[(long)j * P + l] * Zd[(long)j * NPTS + i];
+      Ga[l] = acc;
+    }
+    for (j = 0; j < P; ++j) denom += Zd[(long)j * NPTS + i] * Ga[j];
+    if (denom <= 0.0) continue;
+    sc = slope / denom;
+    for (j = 0; j < P; ++j) td[j] -= sc * Ga[j];
+    sigma[i] = sc;
+    ++count;
+  }
+  return count;
+}
+
 /* Theta_hat, Gamma and s over one frame of hold h; *n_proj the projections that acted */
 static int estimate(const double* params, double* x, const double* R, const double* xr,
                     const double* J, const double* u, const double* vis, double h, int* n_proj,
@@ -222,7 +265,7 @@ static int estimate(const double* params, double* x, const double* R, const doub
   const double* arg[7];
   double* res[2];
   double s = x[vsgen_camera_in_hand_STATE_S], ct = 0.0, cd = 0.0, ww = 0.0;
-  int r, j, status;
+  int r, j;
   arg[0] = R; arg[1] = xr; arg[2] = J; arg[3] = u; arg[4] = work + W_PUSE; arg[5] = PAR(P_D);
   arg[6] = p_hat;
   res[0] = W3; res[1] = Wb;
@@ -253,8 +296,8 @@ static int estimate(const double* params, double* x, const double* R, const doub
     cd += c[j] * h * td[j];
     th[j] += h * td[j];
   }
-  status = gamma_update(Gamma, Wb, h, work);
-  if (status != 0) return status;
+  if (gamma_update(Gamma, Wb, h, work + W_Y, work + W_X, work + W_M) != 0)
+    return vsgen_camera_in_hand_ERR_GAMMA_UPDATE;
   for (r = 0; r < NR; ++r) {
     double acc = 0.0;
     for (j = 0; j < P; ++j) acc += Wb[(long)j * NR + r] * (tt[j] - h * td[j]);
@@ -272,8 +315,6 @@ static int frame(const double* params, const double* sensing, int n, const doubl
   const int L = (int)sensing[vsgen_camera_in_hand_SENS_LATENCY];
   const int k = (int)aux[AUX(K)];
   const int src = (k - L > 0 ? k - L : 0) % (L + 1);
-  const int cont = sensing[vsgen_camera_in_hand_SENS_FOV_CONTINUE] != 0.0;
-  const double W = sensing[vsgen_camera_in_hand_SENS_WIDTH], H = sensing[vsgen_camera_in_hand_SENS_HEIGHT];
   double *R = work + W_R, *xr = work + W_XR, *J = work + W_J, *qm = work + W_QM;
   double *pm = work + W_PM, *pu = work + W_PUSE, *e = work + W_E, *pt = work + W_PT;
   double *p_hat = work + W_PHAT, *z_hat = work + W_ZHAT;
@@ -282,14 +323,10 @@ static int frame(const double* params, const double* sensing, int n, const doubl
   const double* arg[3];
   double* res[2];
   double scale;
-  int i, r, status, n_proj = 0, n_vis = 0;
-  measure(params, sensing, aux + AUX(HIST) + (long)src * NR, pixel_noise + (long)n * NR, pm);
-  for (i = 0; i < NPTS; ++i) {
-    const double uu = pm[2 * i], vv = pm[2 * i + 1];
-    vis[i] = (!cont || (uu >= 0.0 && uu <= W && vv >= 0.0 && vv <= H)) ? 1.0 : 0.0;
-    n_vis += vis[i] != 0.0;
-  }
-  for (r = 0; r < NR; ++r) pu[r] = vis[r / 2] != 0.0 ? pm[r] : PAR(P_D)[r];
+  int i, r, status, n_proj = 0, n_vis;
+  measure(PAR(A_BAR), sensing, aux + AUX(HIST) + (long)src * NR, pixel_noise + (long)n * NR,
+          pm);
+  n_vis = visible_features(sensing, pm, PAR(P_D), vis, pu);
   for (i = 0; i < NQ; ++i) qm[i] = x[vsgen_camera_in_hand_STATE_Q + i] + joint_noise[(long)n * NQ + i];
   status = kinematics(params, qm, R, xr, J, work, iwork);
   if (status != 0) return status;
@@ -326,7 +363,7 @@ int vsgen_camera_in_hand_sensing_run(const double* params, const double* sensing
   const int L = (int)sensing[vsgen_camera_in_hand_SENS_LATENCY];
   double *R = work + W_R, *xr = work + W_XR, *p = work + W_P, *z = work + W_Z;
   double* q = x + vsgen_camera_in_hand_STATE_Q;
-  int step, j, status;
+  int step, status;
   if (!(dt > 0.0) || n_steps < 0 || n_frames < 0 || L < 0) return vsgen_camera_in_hand_ERR_ARGUMENT;
   for (step = 0; step < n_steps; ++step) {
     const int k = (int)aux[AUX(K)];
@@ -334,7 +371,7 @@ int vsgen_camera_in_hand_sensing_run(const double* params, const double* sensing
     double* info = log_info + (long)step * vsgen_camera_in_hand_INFO_SIZE;
     double* small = log_small + (long)step * vsgen_camera_in_hand_SMALL_SIZE;
     double* meas = log_meas + (long)step * vsgen_camera_in_hand_MEAS_SIZE;
-    int hits = 0;
+    int hits;
     memcpy(small + vsgen_camera_in_hand_SMALL_Q, q, sizeof(double) * NQ);
     memcpy(small + vsgen_camera_in_hand_SMALL_THETA_HAT, x + vsgen_camera_in_hand_STATE_THETA_HAT, sizeof(double) * P);
     small[vsgen_camera_in_hand_SMALL_S] = x[vsgen_camera_in_hand_STATE_S];
@@ -348,15 +385,7 @@ int vsgen_camera_in_hand_sensing_run(const double* params, const double* sensing
                      work, iwork);
       if (status != 0) return status;
     }
-    for (j = 0; j < NQ; ++j) {                   /* the plant: q_dot = u, stopped at a limit */
-      double qn = q[j] + dt * aux[AUX(U) + j];
-      int clipped = 0;
-      if (q_min && qn < q_min[j]) { qn = q_min[j]; clipped = 1; }
-      if (q_max && qn > q_max[j]) { qn = q_max[j]; clipped = 1; }
-      if (clipped && aux[AUX(AT_LIMIT) + j] == 0.0) ++hits;
-      aux[AUX(AT_LIMIT) + j] = clipped ? 1.0 : 0.0;
-      q[j] = qn;
-    }
+    hits = advance_joints(q, aux + AUX(U), dt, q_min, q_max, aux + AUX(AT_LIMIT));
     aux[AUX(HITS)] += hits;
     aux[AUX(K)] = (double)(k + 1);
     memcpy(info + vsgen_camera_in_hand_INFO_U, aux + AUX(U), sizeof(double) * NQ);

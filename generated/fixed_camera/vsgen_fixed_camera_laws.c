@@ -93,6 +93,9 @@ static int active_size(const double* params) {
   return LS_H;
 }
 
+/* Template: derive/templates/laws_core.c.in, the routines the laws' ideal loop (laws.c) and
+ * their camera-rate loop (law_sensing.c) share; vsgen derive writes it into both files.
+ * Needs P, NR, NPTS, NJ and the LP_, LS_, LW_ layouts. */
 /* Solve (M'M + mu I) u = -k M' e for u (M: NR x NJ column-major) by Cholesky; 0 or the
  * argument error when the matrix is not positive definite (mu = 0 and M rank deficient). */
 static int dls_step(const double* M, const double* e, double k, double mu, double* u,
@@ -133,46 +136,26 @@ static int dls_step(const double* M, const double* e, double k, double mu, doubl
   return 0;
 }
 
-/* The excitation phase: q_j(t) = q_j(0) + a sin(w_j t), w_j = 2 pi (j + 1) / T (whole periods,
- * so the joints are back at q(0) at t = T); its rate is the command while t < T. */
-static int excitation(const double* params, double t, double* u) {
-  const double a = params[LP_EXCITATION_AMPLITUDE], T = params[LP_EXCITATION_S];
-  const double two_pi = 6.283185307179586;
-  int j;
-  if (!(T > 0.0) || t >= T) return 0;
-  for (j = 0; j < NJ; ++j) {
-    const double w = two_pi * (double)(j + 1) / T;
-    u[j] = a * w * cos(w * t);
-  }
-  return 1;
+/* 1 while the transpose law acts: switch_px > 0 and the RMS error over n_points features
+ * exceeds it (n_points floored at 1) */
+static int transpose_phase(const double* params, const double* e, int n_points) {
+  const double sw = params[LP_SWITCH_PX];
+  double ss = 0.0;
+  int r;
+  for (r = 0; r < NR; ++r) ss += e[r] * e[r];
+  return sw > 0.0 && sqrt(ss / (n_points > 1 ? n_points : 1)) > sw;
 }
 
-/* The command: the DLS step, or the transpose law while the RMS error exceeds switch_px. */
-static int command(const double* params, const double* M, const double* e, double t, double* u,
-                   double* scale, double* A) {
-  const double k = params[LP_K], mu = params[LP_MU], u_max = params[LP_U_MAX];
-  const double sw = params[LP_SWITCH_PX];
-  double umax = 0.0, ss = 0.0;
-  int i, r, status = 0;
-  *scale = 1.0;
-  if (excitation(params, t, u)) return 0;
-  for (r = 0; r < NR; ++r) ss += e[r] * e[r];
-  if (sw > 0.0 && sqrt(ss / NPTS) > sw) {      /* u = -k_T M' e far from the goal */
-    for (i = 0; i < NJ; ++i) {
-      double b = 0.0;
-      for (r = 0; r < NR; ++r) b += M[i * NR + r] * e[r];
-      u[i] = -params[LP_K_TRANSPOSE] * b;
-    }
-  } else {
-    status = dls_step(M, e, k, mu, u, A);
-    if (status != 0) return status;
-  }
+/* |u|_inf <= u_max (> 0) by uniform scaling; *scale the factor (left alone when none) */
+static void saturate(const double* params, double* u, double* scale) {
+  const double u_max = params[LP_U_MAX];
+  double umax = 0.0;
+  int i;
   for (i = 0; i < NJ; ++i) umax = fabs(u[i]) > umax ? fabs(u[i]) : umax;
   if (u_max > 0.0 && umax > u_max) {
     *scale = u_max / umax;
     for (i = 0; i < NJ; ++i) u[i] *= *scale;
   }
-  return 0;
 }
 
 /* Gamma-weighted projection keeping every predicted depth >= eps (Zd dense, NPTS x P
@@ -343,6 +326,39 @@ static int recorded_estimate(const double* H, const double* S, double* theta_hat
   }
   nt = sqrt(nt / nv) * (dot < 0.0 ? -1.0 : 1.0);
   for (i = 0; i < P; ++i) theta_hat[i] = nt * v[i];
+  return 0;
+}
+/* The excitation phase: q_j(t) = q_j(0) + a sin(w_j t), w_j = 2 pi (j + 1) / T (whole periods,
+ * so the joints are back at q(0) at t = T); its rate is the command while t < T. */
+static int excitation(const double* params, double t, double* u) {
+  const double a = params[LP_EXCITATION_AMPLITUDE], T = params[LP_EXCITATION_S];
+  const double two_pi = 6.283185307179586;
+  int j;
+  if (!(T > 0.0) || t >= T) return 0;
+  for (j = 0; j < NJ; ++j) {
+    const double w = two_pi * (double)(j + 1) / T;
+    u[j] = a * w * cos(w * t);
+  }
+  return 1;
+}
+
+/* The command: the DLS step, or the transpose law while the RMS error exceeds switch_px. */
+static int command(const double* params, const double* M, const double* e, double t, double* u,
+                   double* scale, double* A) {
+  int i, r, status;
+  *scale = 1.0;
+  if (excitation(params, t, u)) return 0;
+  if (transpose_phase(params, e, NPTS)) {     /* u = -k_T M' e far from the goal */
+    for (i = 0; i < NJ; ++i) {
+      double b = 0.0;
+      for (r = 0; r < NR; ++r) b += M[i * NR + r] * e[r];
+      u[i] = -params[LP_K_TRANSPOSE] * b;
+    }
+  } else {
+    status = dls_step(M, e, params[LP_K], params[LP_MU], u, A);
+    if (status != 0) return status;
+  }
+  saturate(params, u, scale);
   return 0;
 }
 

@@ -75,6 +75,7 @@ const char* vsgen_fixed_camera_laws_layout_hash(void);
 #define vsgen_fixed_camera_LAWS_RK4 0
 #define vsgen_fixed_camera_LAWS_EULER 1
 #define vsgen_fixed_camera_LAWS_INVERSE_ITERATIONS 200
+#define vsgen_fixed_camera_LAWS_EXPM_TERMS 18
 #define vsgen_fixed_camera_LAWS_ERR_FKINE 1  /* fkine */
 #define vsgen_fixed_camera_LAWS_ERR_JACOB0 2  /* jacob0 */
 #define vsgen_fixed_camera_LAWS_ERR_PIXELS 3  /* pixels */
@@ -84,6 +85,7 @@ const char* vsgen_fixed_camera_laws_layout_hash(void);
 #define vsgen_fixed_camera_LAWS_ERR_SINGULAR 7  /* damped normal equations not positive definite (mu = 0, M rank deficient) */
 #define vsgen_fixed_camera_LAWS_ERR_METHOD 8  /* unknown integration method */
 #define vsgen_fixed_camera_LAWS_ERR_ARGUMENT 9  /* invalid argument */
+#define vsgen_fixed_camera_LAWS_ERR_GAMMA_UPDATE 10  /* the frame's Gamma update: I/(2h) + Wbar Gamma Wbar' not positive definite (a non-finite or indefinite Gamma) */
 
 int vsgen_fixed_camera_laws_work_size(void);
 int vsgen_fixed_camera_laws_iwork_size(void);

@@ -43,14 +43,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vsgen.runtime.laws.base import LoopFailure  # type: ignore[import-not-found, unused-ignore]  # (mypy does not follow the import hook)
+
+from .base import BackendError
 from .law_loop import LawOptions, LawState, law_command, recorded_estimate, theta_rate
-from .sampled import HeldLoopDriver, exact_gamma_update, initial_aux, record_frame
+from .sampled import SAMPLED_ROW_KEYS, HeldLoopDriver, exact_gamma_update, initial_aux, record_frame
 from .sampling import AUX, N_JOINTS, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
 
-__all__ = ["LawSampledState", "PythonLawSampledLoop", "excitation_command", "expm",
-           "transpose_hold_step"]
+__all__ = ["GAMMA_UPDATE_FAILED", "LawSampledState", "PythonLawSampledLoop",
+           "checked_gamma_update", "excitation_command", "expm", "transpose_hold_step"]
 
 Array = NDArray[np.float64]
+GAMMA_UPDATE_FAILED = ("the frame's Gamma update: I/(2h) + Wbar Gamma Wbar' not positive "
+                       "definite (a non-finite or indefinite Gamma)")
 
 
 class LawSampledState(LawState):
@@ -65,6 +70,19 @@ class LawSampledState(LawState):
     def copy(self) -> LawSampledState:
         return LawSampledState(self.x.copy(), self.n_joints, self.n_params, self.aux.copy(),
                                self.q_hist.copy())
+
+
+def checked_gamma_update(Gamma: Array, Wbar: Array, h: float) -> Array:
+    """:func:`~vsgen.runtime.backends.sampled.exact_gamma_update`, refused (BackendError) as the
+    C refuses it: when I/(2h) + W̄ΓW̄ᵀ has no Cholesky factor (indefinite or not finite)."""
+    M = np.eye(len(Wbar)) / (2.0 * h) + (Wbar @ Gamma) @ Wbar.T
+    try:
+        ok = bool(np.isfinite(M).all()) and bool(np.isfinite(np.linalg.cholesky(M)).all())
+    except np.linalg.LinAlgError:
+        ok = False
+    if not ok:
+        raise BackendError(GAMMA_UPDATE_FAILED)
+    return exact_gamma_update(Gamma, Wbar, h)
 
 
 def excitation_command(o: LawOptions, t: float, h: float, n_joints: int) -> Array:
@@ -120,6 +138,28 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
         return LawSampledState(base.x, N_JOINTS, base.n_params, initial_aux(self.plan, self.n),
                                q_hist)
+
+    def step(self, state: LawSampledState, dt: float, method: str = "rk4"
+             ) -> tuple[LawSampledState, dict[str, Any]]:
+        """One integrator step; a step that cannot be taken raises :class:`LoopFailure`."""
+        try:
+            return super().step(state, dt, method)
+        except BackendError as exc:
+            raise LoopFailure(str(exc)) from None
+
+    def run(self, state: LawSampledState, dt: float, n_steps: int, method: str = "rk4"
+            ) -> tuple[LawSampledState, dict[str, NDArray[Any]]]:
+        """``n_steps`` steps; a failure at step j raises :class:`LoopFailure` with the j rows
+        before it (as the C loop does)."""
+        rows: dict[str, list[Any]] = {k: [] for k in SAMPLED_ROW_KEYS}
+        for j in range(n_steps):
+            try:
+                state, info = self.step(state, dt, method)
+            except LoopFailure as f:
+                raise LoopFailure(f.detail, j, {k: np.array(v) for k, v in rows.items()}) from None
+            for key in SAMPLED_ROW_KEYS:
+                rows[key].append(info[key])
+        return state, {k: np.array(v) for k, v in rows.items()}
 
     # ------------------------------------------------------------ one frame
     def _frame(self, st: LawSampledState, q: Array, frame: int) -> None:
@@ -180,7 +220,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         if o.gauge == "norm":
             new *= np.linalg.norm(th) / np.linalg.norm(new)
         x = st.x
-        x[n + p:n + p + p * p] = exact_gamma_update(G, Wb, h).ravel(order="F")
+        x[n + p:n + p + p * p] = checked_gamma_update(G, Wb, h).ravel(order="F")
         hs = o.history_s
         if o.estimator == "history" and (hs < 0 or t < hs):
             Wm = np.asarray(be.regressors(Rc, xc, Jc, u, p_use, self.p_d, p_use)[1], float) \

@@ -21,6 +21,9 @@ def sampled_loop(controller: Any, command: str, **options: Any) -> Any:
     n_steps = max(1, round(s.integrator.T / dt))
     plan = make_plan(s, n_steps, dt)
     if command == "dls":
+        if getattr(be, "name", "") == "c":
+            from vsgen.runtime.backends.c_law_sampled import CLawSampledLoop
+            return CLawSampledLoop(be, s, plan, options["opts"])
         from vsgen.runtime.backends.law_sampled import PythonLawSampledLoop
         return PythonLawSampledLoop(be, s, plan, options["opts"])
     if command == "transpose" and getattr(be, "name", "") == "c":

@@ -1,0 +1,130 @@
+"""The laws' camera-rate loop in the generated C entry point ``<prefix>_law_sensing_run`` (one C
+call per chunk of steps), with the same interface, state and rows as the Python reference
+:class:`~vsgen.runtime.backends.law_sampled.PythonLawSampledLoop` (its module docstring states
+the discretisation; the C mirrors it operation by operation)."""
+from __future__ import annotations
+
+import ctypes as ct
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vsgen.runtime.laws.base import LoopFailure  # type: ignore[import-not-found, unused-ignore]  # (mypy does not follow the import hook)
+
+from .base import BackendError
+from .c_backend import layout_hash
+from .law_loop import CLawLoop, LawOptions, LawState
+from .law_sampled import GAMMA_UPDATE_FAILED, LawSampledState
+from .sampled import initial_aux
+from .sampling import AUX, N_JOINTS, SamplingPlan
+
+__all__ = ["CLawSampledLoop", "plan_arrays"]
+
+# the C's return codes whose failure the Python reference reports in its own words
+PYTHON_WORDS = {7: "damped normal equations not positive definite", 10: GAMMA_UPDATE_FAILED}
+
+
+def plan_arrays(plan: SamplingPlan) -> dict[str, Any]:
+    """The sampling plan as the C entry points take it: the SENS_ vector, the frames, holds and
+    noise (contiguous), and the limits (None: no limit)."""
+    return {"sensing": np.array([plan.latency_steps, plan.quantization_px, plan.k1, plan.k2,
+                                 plan.width, plan.height, 1.0 if plan.fov_continue else 0.0]),
+            "frames": np.ascontiguousarray(plan.frame_steps, dtype=np.int32),
+            "hold": np.ascontiguousarray(plan.hold_s, dtype=float),
+            "pix": np.ascontiguousarray(plan.pixel_noise, dtype=float),
+            "jnt": np.ascontiguousarray(plan.joint_noise, dtype=float),
+            "limits": [None if v is None else np.ascontiguousarray(v, dtype=float)
+                       for v in (plan.q_min, plan.q_max, plan.qd_max)]}
+
+
+def _ptr(a: NDArray[Any] | None) -> int | None:
+    return None if a is None else int(a.ctypes.data)
+
+
+class CLawSampledLoop:
+    """The camera-rate loop of the laws of :mod:`vsgen.runtime.laws.dls` on the C backend."""
+
+    def __init__(self, be: Any, scenario: Any, plan: SamplingPlan, opts: LawOptions) -> None:
+        s = scenario
+        self.ideal = CLawLoop(be, (s.A_bar, s.R_c, s.p_c, s.x_p), s.dh, s.p_d, opts)
+        spec = be.spec.get("law_sensing")
+        lib, pre = be.lib, be.prefix
+        fn = getattr(lib, f"{pre}_law_sensing_layout_hash")
+        fn.restype = ct.c_char_p
+        if spec is None or fn().decode() != layout_hash({"work": spec["work"]}):
+            raise BackendError(f"{be.library_path}: the laws' camera loop was built for another "
+                               f"layout than the manifest describes; run `vsgen derive`")
+        self.plan, self.opts, self.n = plan, opts, s.n_points
+        self.n_params, self.p_d = be.n_params, np.asarray(s.p_d, float)
+        self.work = np.zeros(spec["work_size"])
+        self.iwork = np.zeros(spec["iwork_size"], dtype=np.int64)
+        self.arrays = plan_arrays(plan)
+        VP = ct.c_void_p
+        self._run = getattr(lib, f"{pre}_law_sensing_run")
+        self._run.restype = ct.c_int
+        self._run.argtypes = [VP, VP, VP, ct.c_int, VP, VP, VP, VP, VP, VP, VP, VP, VP,
+                              ct.c_int, ct.c_double, VP, VP, VP, VP, VP]
+
+    def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike, Gamma0: ArrayLike
+                      ) -> LawSampledState:
+        base = LawState.initial(q0, theta_hat0, Gamma0)
+        q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
+        return LawSampledState(base.x, N_JOINTS, base.n_params, initial_aux(self.plan, self.n),
+                               q_hist)
+
+    def _detail(self, status: int) -> str:
+        if status in PYTHON_WORDS:
+            return PYTHON_WORDS[status]
+        what = self.ideal.errors.get(str(status), f"unknown return code {status}")
+        return f"laws law_sensing_run failed (code {status}): {what}"
+
+    def run(self, state: LawSampledState, dt: float, n_steps: int, method: str = "rk4"
+            ) -> tuple[LawSampledState, dict[str, NDArray[Any]]]:
+        """``n_steps`` steps in one C call; rows as the Python reference's."""
+        k, a, NR = int(n_steps), self.arrays, 2 * self.n
+        x = np.array(state.x, dtype=float)
+        aux, q_hist = state.aux.copy(), np.ascontiguousarray(state.q_hist, dtype=float).copy()
+        n_small = self.ideal.n_small
+        small, info = np.empty((k, n_small)), np.empty((k, self.ideal.n_info))
+        meas = np.empty((k, NR + 2))
+        lo, hi, qd = (_ptr(v) for v in a["limits"])
+        status = self._run(
+            self.ideal.params.ctypes.data, a["sensing"].ctypes.data, a["frames"].ctypes.data,
+            int(a["frames"].size), a["hold"].ctypes.data, a["pix"].ctypes.data,
+            a["jnt"].ctypes.data, lo, hi, qd, x.ctypes.data, aux.ctypes.data,
+            q_hist.ctypes.data, k, float(dt), small.ctypes.data, info.ctypes.data,
+            meas.ctypes.data, self.work.ctypes.data, self.iwork.ctypes.data)
+        logs = self._logs(small, info, meas)
+        if status != 0:      # AUX_K counts the steps done: the failed step's rows are not kept
+            at = int(aux[AUX["k"]] - state.aux[AUX["k"]])
+            raise LoopFailure(self._detail(status), at, {k: v[:at] for k, v in logs.items()})
+        return LawSampledState(x, N_JOINTS, self.n_params, aux, q_hist), logs
+
+    def _logs(self, small: NDArray[Any], info: NDArray[Any], meas: NDArray[Any]
+              ) -> dict[str, NDArray[Any]]:
+        """The rows (SAMPLED_ROW_KEYS) of the C's log blocks."""
+        nj, p, lay, NR, k = N_JOINTS, self.n_params, self.ideal.lay, 2 * self.n, len(small)
+        logs: dict[str, NDArray[Any]] = {"q": small[:, :nj], "theta_hat": small[:, nj + 1:nj + 1 + p],
+                                         "v_theta": np.full(k, math.nan)}
+        for name in ("u", "p", "z", "p_hat", "z_hat"):
+            logs[name] = lay.view("info", info, name)
+        logs["scale"] = lay.view("info", info, "scale")[:, 0]
+        logs["proj_active"] = lay.view("info", info, "projections")[:, 0].astype(np.int64)
+        logs["p_meas"] = meas[:, :NR]
+        logs["n_visible"] = meas[:, NR].astype(np.int64)
+        logs["limit_hits"] = meas[:, NR + 1].astype(np.int64)
+        return logs
+
+    def step(self, state: LawSampledState, dt: float, method: str = "rk4"
+             ) -> tuple[LawSampledState, dict[str, Any]]:
+        end, logs = self.run(state, dt, 1, method)
+        info: dict[str, Any] = {key: v[0] for key, v in logs.items()}
+        info["scale"], info["proj_active"] = float(info["scale"]), int(info["proj_active"])
+        info["n_visible"], info["limit_hits"] = int(info["n_visible"]), int(info["limit_hits"])
+        info["e"] = info["p"] - self.p_d
+        return end, info
+
+    def evaluate(self, state: LawSampledState) -> dict[str, Any]:
+        return self.step(state, 1e-300)[1]
