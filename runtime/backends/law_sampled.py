@@ -1,7 +1,10 @@
 """The camera-rate loop of the laws beyond the paper's (:mod:`vsgen.runtime.laws.dls`), on a
-backend's functions (every route): the command and the estimator update once per frame, u is
-held between frames, the plant integrates q̇ = u at ``integrator.dt`` (exactly: u is constant
-over a step) and stops at its joint limits. Frames, latency, noise, the field of view and the
+backend's functions: the CasADi and numpy routes run it, and it is the reference of the C
+backend's generated ``<prefix>_law_sensing_run``
+(:class:`~vsgen.runtime.backends.c_law_sampled.CLawSampledLoop`, the same steps in C, held to
+this to 1e-9 by tests/runtime/test_c_law_sampled.py). The command and the estimator update
+once per frame, u is held between frames, the plant integrates q̇ = u at ``integrator.dt``
+(exactly: u is constant over a step) and stops at its joint limits. Frames, latency, noise, the field of view and the
 limits are :mod:`~vsgen.runtime.backends.sampling`'s, as for the paper's law
 (:mod:`~vsgen.runtime.backends.sampled`); the mathematics of the command and of Θ̂̇ are the
 ideal loop's (:func:`~vsgen.runtime.backends.law_loop.law_command`,
@@ -33,7 +36,9 @@ max(k − L, 0) of the latency, a ring of past q): W̄(p)Θ = 0 holds for pixels
 instant. The command, W3 and the logged p̂, ẑ use the current joint reading. A feature outside
 the image (``on_fov_exit = "continue"``) drops out: its rows of M, e, W3, W̄, p̃ and of the
 recorded data are zero. Rows logged: :data:`~vsgen.runtime.backends.sampled.SAMPLED_ROW_KEYS`
-(v_theta NaN: these laws have no Lyapunov function).
+(v_theta NaN: these laws have no Lyapunov function). A step that cannot be taken (a singular
+DLS step, a Γ update without a Cholesky factor: :func:`checked_gamma_update`) raises
+:class:`~vsgen.runtime.laws.base.LoopFailure` with the rows before it, as the C loop does.
 """
 from __future__ import annotations
 

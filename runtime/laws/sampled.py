@@ -1,7 +1,9 @@
 """The camera-rate loop of a law when the scenario has a sensing model (``scenario.sensing``
-active): the adaptive law runs it in the generated C entry point on the C backend and on the
-backend's functions elsewhere; IBVS runs it on the backend's functions (its ideal loop is
-Python too), and so do the laws of :mod:`.dls` (command "dls"). See
+active): the adaptive law runs it in the generated C entry point ``<prefix>_sensing_run`` on
+the C backend and on the backend's functions elsewhere; the laws of :mod:`.dls` (command
+"dls") likewise, in ``<prefix>_law_sensing_run`` on the C backend
+(:mod:`vsgen.runtime.backends.c_law_sampled`) and on the backend's functions elsewhere; IBVS
+runs it on the backend's functions (its ideal loop is Python too). See
 :mod:`vsgen.runtime.backends.sampled` and :mod:`vsgen.runtime.backends.law_sampled`."""
 from __future__ import annotations
 

@@ -1,7 +1,11 @@
 """The generated C: strict C99 that compiles warning-free, no allocation, no mutable
 static state, and a plain-C harness (tests/generated/harness.c) that runs the kernel's
 controller_step and sim_step under AddressSanitizer + UndefinedBehaviorSanitizer (and valgrind)
-with caller-allocated buffers, printing what the ctypes route of the C backend computes."""
+with caller-allocated buffers, printing what the ctypes route of the C backend computes. The
+laws' camera-rate loop (law_sensing.c) runs under ASan + UBSan from Python: that file alone
+compiled with the sanitizers into a shared library, the rest from the runtime's build, in a
+subprocess with libasan preloaded (so numpy's buffers, the caller's work and logs, carry
+redzones; an out-of-bounds write of the last log row was seen to be reported)."""
 from __future__ import annotations
 
 import ctypes as ct
@@ -9,6 +13,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -358,3 +363,69 @@ def test_harness_under_valgrind(plain_harness, cases, cfg):
     assert proc.returncode == 0, f"valgrind exited {proc.returncode}:\n{proc.stderr[-4000:]}"
     assert "ERROR SUMMARY" not in proc.stderr or "ERROR SUMMARY: 0 errors" in proc.stderr, proc.stderr[-4000:]
     compare_with_ctypes(parse_output(proc.stdout), cases[cfg])
+
+
+# --- the laws' camera-rate loop under the sanitizers ------------------------------------------
+
+LAW_SENSING_RUN = """
+import ctypes as ct, sys
+import numpy as np
+from vsgen.runtime import scenario as sc
+from vsgen.runtime.backends.c_law_sampled import CLawSampledLoop
+from vsgen.runtime.backends.law_sampled import PythonLawSampledLoop
+from vsgen.runtime.sim.simulation import Simulation
+so, name = sys.argv[1], sys.argv[2]
+over = {"integrator.T": 0.7, "monitors.on_fov_exit": "continue", "camera.distortion": [0.05, -0.01],
+        "robot.joint_noise_rad": 1e-3, "robot.qd_max": 0.8, "robot.q_min": [-3.2] * 6,
+        "robot.q_max": [3.2] * 6, "controller.excitation_s": 0.3, "controller.history_s": 0.58}
+for law in ("hybrid", "dls_excite"):
+    s = sc.with_overrides(sc.load(name), {**over, "controller.law": law})
+    ctl = Simulation(s, backend="c").controller
+    be = ctl.be
+    plain = ct.CDLL(str(be.library_path), mode=ct.RTLD_GLOBAL)   # its functions for law_sensing
+    sanitized = ct.CDLL(so)
+
+    class Both:
+        def __getattr__(self, fn):
+            return getattr(sanitized if "law_sensing" in fn else plain, fn)
+    ref = ctl.loop()
+    be.lib = Both()
+    c = CLawSampledLoop(be, s, ref.plan, ref.opts)
+    py = PythonLawSampledLoop(be, s, ref.plan, ref.opts)
+    t, o = ref.plan.frame_steps * ctl.dt, ref.opts
+    k = int(ref.plan.frame_steps[np.flatnonzero((t < o.history_s) & (o.history_s <= t + ref.plan.hold_s))[0]])
+    a, la = c.run(ctl.initial_state(c), ctl.dt, k)
+    b, lb = py.run(ctl.initial_state(py), ctl.dt, k)
+    end, _ = c.run(a, ctl.dt, 700 - k)
+    d = max(float(np.max(np.abs(la[key] - lb[key])) / np.max(np.abs(lb[key])))
+            for key in ("q", "theta_hat", "u"))
+    print(law, d, bool(np.isfinite(end.x).all()))
+"""
+
+
+@pytest.mark.parametrize("cfg", CONFIGS)
+def test_law_sensing_run_under_asan_ubsan(manifest, tmp_path, cfg):
+    """hybrid (the transpose flow's expm) and dls_excite (excitation, history, the recorded-data
+    estimate) over 0.7 s with the camera, through the sanitized law_sensing_run: no report,
+    and the rows before t_s those of the Python loop to 1e-9."""
+    folder, c = manifest.root / cfg, manifest.config(cfg)
+    src = folder / f"{c['c_prefix']}_law_sensing.c"
+    so = tmp_path / "law_sensing_asan.so"
+    res = run([CC, *STRICT, "-O1", "-fPIC", "-shared", *SANITIZE, f"-I{folder}", str(src),
+               "-o", str(so)])
+    assert res.returncode == 0, res.stderr
+    libasan = run([CC, "-print-file-name=libasan.so"]).stdout.strip()
+    if not Path(libasan).is_file():
+        pytest.skip("no libasan.so to preload")
+    script = tmp_path / "run.py"
+    script.write_text(LAW_SENSING_RUN)
+    env = dict(_sanitizer_env(), LD_PRELOAD=libasan,
+               ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:halt_on_error=1")
+    name = {"camera_in_hand": "S1_CAMERA", "fixed_camera": "S2_CAMERA"}[cfg]
+    proc = run([sys.executable, str(script), str(so), name], env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert not SANITIZER_REPORT.search(proc.stderr), proc.stderr[-4000:]
+    rows = [line.split() for line in proc.stdout.splitlines()]
+    assert [r[0] for r in rows] == ["hybrid", "dls_excite"]
+    for law, diff, finite in rows:
+        assert float(diff) < 1e-9 and finite == "True", (law, diff)
