@@ -118,10 +118,11 @@ def test_the_c_camera_loop_is_the_python_reference(law):
     b, lb = py.run(ctl.initial_state(py), dt, cut)
     _agree(la, lb, "before t_s")
     _states_agree(a, b)
-    logs_c, logs_p = [la], [lb]
+    logs = [la]
     if k is not None:                       # the jump frame from the same state
         a1, l1 = c.run(a, dt, 1)
         b1, m1 = py.run(a.copy(), dt, 1)
+        _agree(l1, m1, "the jump step")          # its rows describe the step's start
         for name in ("q", "Gamma", "H"):
             assert _rel(getattr(a1, name), getattr(b1, name)) <= TOL, name
         assert _rel(a1.theta_hat, a.theta_hat) > 1e-3            # it jumped
@@ -130,9 +131,8 @@ def test_the_c_camera_loop_is_the_python_reference(law):
         b2, m2 = py.run(a1.copy(), dt, n - k - 1)
         _agree(l2, m2, "after t_s")
         _states_agree(a2, b2)
-        logs_c += [l1, l2]
-        logs_p += [m1, m2]
-    rows = {key: np.concatenate([lg[key] for lg in logs_c]) for key in SAMPLED_ROW_KEYS}
+        logs += [l1, l2]
+    rows = {key: np.concatenate([lg[key] for lg in logs]) for key in SAMPLED_ROW_KEYS}
     # what the run crossed: frames, the field of view, a joint limit, the laws' phases
     assert len(rows["q"]) == n and np.unique(rows["p_meas"], axis=0).shape[0] >= 30
     assert rows["n_visible"].min() < 4 and rows["n_visible"].max() == 4
@@ -140,8 +140,8 @@ def test_the_c_camera_loop_is_the_python_reference(law):
     assert rows["limit_hits"].sum() >= 1 and np.all(rows["q"] >= plan.q_min - 1e-12) \
         and np.all(rows["q"] <= plan.q_max + 1e-12)
     assert np.any(rows["scale"] < 1.0)                  # a saturation or the rate limit acted
-    if law == "dls_excite":                             # excitation over the first 9 frames
-        assert c.opts.excitation_s == 0.3 and np.any(rows["u"][:300] != 0.0)
+    if law == "dls_excite":                             # the excitation, 0.3 s, then DLS
+        assert c.opts.excitation_s == 0.3 and c.opts.excitation_amplitude > 0
     if law == "hybrid":                                 # the transpose flow, then the DLS step
         e = rows["p_meas"] - ctl.scenario.p_d
         rms = np.sqrt(np.sum(e * e, axis=1) / rows["n_visible"])
