@@ -1,7 +1,9 @@
 """The camera-rate loop of a law when the scenario has a sensing model (``scenario.sensing``
-active): the adaptive law runs it in the generated C entry point on the C backend and on the
-backend's functions elsewhere; IBVS runs it on the backend's functions (its ideal loop is
-Python too), and so do the laws of :mod:`.dls` (command "dls"). See
+active): the adaptive law runs it in the generated C entry point ``<prefix>_sensing_run`` on
+the C backend and on the backend's functions elsewhere; the laws of :mod:`.dls` (command
+"dls") likewise, in ``<prefix>_law_sensing_run`` on the C backend
+(:mod:`vsgen.runtime.backends.c_law_sampled`) and on the backend's functions elsewhere; IBVS
+runs it on the backend's functions (its ideal loop is Python too). See
 :mod:`vsgen.runtime.backends.sampled` and :mod:`vsgen.runtime.backends.law_sampled`."""
 from __future__ import annotations
 
@@ -21,6 +23,9 @@ def sampled_loop(controller: Any, command: str, **options: Any) -> Any:
     n_steps = max(1, round(s.integrator.T / dt))
     plan = make_plan(s, n_steps, dt)
     if command == "dls":
+        if getattr(be, "name", "") == "c":
+            from vsgen.runtime.backends.c_law_sampled import CLawSampledLoop
+            return CLawSampledLoop(be, s, plan, options["opts"])
         from vsgen.runtime.backends.law_sampled import PythonLawSampledLoop
         return PythonLawSampledLoop(be, s, plan, options["opts"])
     if command == "transpose" and getattr(be, "name", "") == "c":
