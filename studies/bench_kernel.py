@@ -30,6 +30,7 @@ write. The projection is not counted (inactive at the benchmark's state).
 from __future__ import annotations
 
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -173,9 +174,10 @@ def dense_step_flops(s: KernelSizes) -> int:
 
 # --- the FMA peak ---------------------------------------------------------------------------
 
-def fma_peak(build: Path, batches: int, quick: bool) -> tuple[list[float], int, str]:
-    """GFLOP/s samples of the FMA microbenchmark compiled with the kernel's flags (one batch
-    each), the vector width in doubles, and the command that built it."""
+def fma_program(build: Path, quick: bool) -> tuple[Callable[[], float], int, str]:
+    """The FMA microbenchmark compiled with the kernel's flags: a sampler (GFLOP/s of one
+    batch, run in the step section's interleaved rounds so that the peak and the kernel's
+    times see the same machine), the vector width in doubles, and the command that built it."""
     from vsgen.runtime.backends.compile import CFLAGS, compiler
     src = build / "vsgen_bench_fma.c"
     src.write_text(FMA_C)
@@ -188,11 +190,12 @@ def fma_peak(build: Path, batches: int, quick: bool) -> tuple[list[float], int, 
     if proc.returncode != 0:
         raise RuntimeError(f"building the FMA benchmark failed ({' '.join(cmd)}):\n{proc.stderr}")
     n = 2_000_000 if quick else 20_000_000
-    run = subprocess.run([str(exe), str(n), str(batches)], capture_output=True, text=True,
-                         check=True)
-    lines = run.stdout.split()
-    width = int(lines[1])
-    return [float(v) for v in lines[2:]], width, " ".join(cmd)
+
+    def batch() -> list[str]:
+        return subprocess.run([str(exe), str(n), "1"], capture_output=True, text=True,
+                              check=True).stdout.split()
+    width = int(batch()[1])                                        # and a warm-up
+    return lambda: float(batch()[2]), width, " ".join(cmd)
 
 
 # --- the RK4 step at more points -------------------------------------------------------------
@@ -249,11 +252,8 @@ def kernel_figures(bench: Bench) -> None:
     """fma_gflops, the floors and their ratios (c_step_us, c_core_us, c_sim_step_us of this
     run), sim_step_N12_us and sim_step_N16_us, into ``bench``."""
     from vsgen.runtime.backends import load_manifest
-    from vsgen.runtime.backends.compile import CFLAGS
-    _log("kernel: the FMA peak")
-    samples, width, cmd = fma_peak(bench.tmp, bench.batches, bench.quick)
-    bench.record("fma_gflops", samples, f"{width}-wide FMA chains, {' '.join(CFLAGS)}")
-    bench.extra["fma_program"] = cmd
+    if bench.median("fma_gflops") is None:
+        raise RuntimeError("kernel_figures needs the step section's fma_gflops samples")
     man = load_manifest()
     sizes = KernelSizes.of(man.config("camera_in_hand"), man.n_joints)
     flops = {"step": step_flops(sizes), "sim_step": sim_step_flops(sizes)}

@@ -197,6 +197,10 @@ def step(b: Bench) -> None:
     c_out = _c_program(b, be, st, samplers, notes)
     ref = _ctypes(b, be, st, c_out, samplers, notes, bs)
     _api_routes(b, be, st, ref, samplers, notes, bs)
+    from vsgen.runtime.backends.compile import CFLAGS
+    from vsgen.studies.bench_kernel import fma_program, kernel_figures
+    samplers["fma_gflops"], width, b.extra["fma_program"] = fma_program(b.tmp, b.quick)
+    notes["fma_gflops"] = f"{width}-wide FMA chains, {' '.join(CFLAGS)}; in the same rounds"
     sc_ = st["scenario"]           # one RK4 step of the C closed loop (what simulate calls)
     loop_be = be.closed_loop(sc_.A_bar, sc_.R_c, sc_.p_c, sc_.x_p, sc_.dh, sc_.p_d, st["k"],
                              st["alpha"], sc_.controller.epsilon, st["u_max"])
@@ -208,5 +212,4 @@ def step(b: Bench) -> None:
         b.record(key, samples, notes[key])
     _ratios(b)
     # the kernel against the machine's floor (needs this run's c_step/c_core/c_sim_step), N = 12, 16
-    from vsgen.studies.bench_kernel import kernel_figures
     kernel_figures(b)

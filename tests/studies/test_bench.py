@@ -51,6 +51,8 @@ def test_quick_json_has_every_figure(quick) -> None:
     # the kernel's floors, and the large-N step (N = 5 in a quick run: same code, small tree)
     assert all(_positive_finite(d.get(k)) for k in ("fma_gflops", "c_step_floor_ratio",
                                                      "c_sim_step_floor_ratio", "sim_step_N5_us")), d["notes"]
+    # the peak is sampled in the kernel's interleaved rounds: as many samples, the same phases
+    assert d["stats"]["fma_gflops"]["n"] == d["stats"]["c_step_us"]["n"] == d["settings"]["micro_batches"]
 
 
 def test_quick_spread_and_machine(quick) -> None:
