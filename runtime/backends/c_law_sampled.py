@@ -18,7 +18,7 @@ from .c_backend import layout_hash
 from .law_loop import CLawLoop, LawOptions, LawState
 from .law_sampled import GAMMA_UPDATE_FAILED, LawSampledState
 from .sampled import initial_aux
-from .sampling import AUX, N_JOINTS, SamplingPlan
+from .sampling import AUX, SamplingPlan
 
 __all__ = ["CLawSampledLoop", "plan_arrays"]
 
@@ -71,7 +71,7 @@ class CLawSampledLoop:
                       ) -> LawSampledState:
         base = LawState.initial(q0, theta_hat0, Gamma0)
         q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
-        return LawSampledState(base.x, N_JOINTS, base.n_params, initial_aux(self.plan, self.n),
+        return LawSampledState(base.x, self.plan.n_joints, base.n_params, initial_aux(self.plan, self.n),
                                q_hist)
 
     def _detail(self, status: int) -> str:
@@ -100,12 +100,12 @@ class CLawSampledLoop:
         if status != 0:      # AUX_K counts the steps done: the failed step's rows are not kept
             at = int(aux[AUX["k"]] - state.aux[AUX["k"]])
             raise LoopFailure(self._detail(status), at, {k: v[:at] for k, v in logs.items()})
-        return LawSampledState(x, N_JOINTS, self.n_params, aux, q_hist), logs
+        return LawSampledState(x, self.plan.n_joints, self.n_params, aux, q_hist), logs
 
     def _logs(self, small: NDArray[Any], info: NDArray[Any], meas: NDArray[Any]
               ) -> dict[str, NDArray[Any]]:
         """The rows (SAMPLED_ROW_KEYS) of the C's log blocks."""
-        nj, p, lay, NR, k = N_JOINTS, self.n_params, self.ideal.lay, 2 * self.n, len(small)
+        nj, p, lay, NR, k = self.plan.n_joints, self.n_params, self.ideal.lay, 2 * self.n, len(small)
         logs: dict[str, NDArray[Any]] = {"q": small[:, :nj], "theta_hat": small[:, nj + 1:nj + 1 + p],
                                          "v_theta": np.full(k, math.nan)}
         for name in ("u", "p", "z", "p_hat", "z_hat"):

@@ -53,7 +53,7 @@ from vsgen.runtime.laws.base import LoopFailure  # type: ignore[import-not-found
 from .base import BackendError
 from .law_loop import LawOptions, LawState, law_command, recorded_estimate, theta_rate
 from .sampled import SAMPLED_ROW_KEYS, HeldLoopDriver, exact_gamma_update, initial_aux, record_frame
-from .sampling import AUX, N_JOINTS, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
+from .sampling import AUX, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
 
 __all__ = ["GAMMA_UPDATE_FAILED", "LawSampledState", "PythonLawSampledLoop",
            "checked_gamma_update", "excitation_command", "expm", "transpose_hold_step"]
@@ -135,13 +135,14 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         self.be, self.plan, self.opts = be, plan, opts
         self.truth = (s.A_bar, s.R_c, s.p_c, s.x_p)
         self.dh, self.p_d, self.n = s.dh, np.asarray(s.p_d, float), s.n_points
-        self.n_params, self.off = be.n_params, aux_offsets(self.n)
+        self.n_params, self.nj = be.n_params, plan.n_joints
+        self.off = aux_offsets(self.n, self.nj)
 
     def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike, Gamma0: ArrayLike
                       ) -> LawSampledState:
         base = LawState.initial(q0, theta_hat0, Gamma0)
         q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
-        return LawSampledState(base.x, N_JOINTS, base.n_params, initial_aux(self.plan, self.n),
+        return LawSampledState(base.x, self.nj, base.n_params, initial_aux(self.plan, self.n),
                                q_hist)
 
     def step(self, state: LawSampledState, dt: float, method: str = "rk4"
@@ -198,7 +199,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         into the joint-rate limits."""
         o, be = self.opts, self.be
         if o.excitation_s > 0 and t < o.excitation_s:
-            u, scale = excitation_command(o, t, h, N_JOINTS), 1.0
+            u, scale = excitation_command(o, t, h, self.nj), 1.0
         else:
             Lh = np.asarray(be.interaction(R, xr, J, p_use, th), float) * rows[:, None]
             M = Lh if o.matrix == "L" else \
@@ -212,7 +213,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
                   capture: tuple[Array, Array, Array], u: Array, p_use: Array,
                   rows: NDArray[np.bool_], th: Array, t: float, h: float) -> int:
         """Θ̂, Γ and H over one frame (module docstring); returns the projections that acted."""
-        be, o, p, n = self.be, self.opts, self.n_params, N_JOINTS + 1
+        be, o, p, n = self.be, self.opts, self.n_params, self.nj + 1
         Rc, xc, Jc = capture
         p_hat, z_hat = be.predict(Rc, xc, th)
         W3 = np.asarray(be.regressors(*now, u, p_use, self.p_d, p_hat)[0], float) * rows[:, None]
@@ -250,8 +251,9 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         st.q_hist[slot] = q
         if frame < plan.n_frames and k == int(plan.frame_steps[frame]):
             self._frame(st, q, frame)
-        u = aux[AUX["u"]:AUX["u"] + N_JOINTS].copy()
-        qn, hits = advance_joints(q, u, dt, plan, aux[AUX["at_limit"]:AUX["at_limit"] + N_JOINTS])
+        nj, at = self.nj, self.off["at_limit"]
+        u = aux[AUX["u"]:AUX["u"] + nj].copy()
+        qn, hits = advance_joints(q, u, dt, plan, aux[at:at + nj])
         aux[AUX["hits"]] += hits
         aux[AUX["k"]] = k + 1
         info = {"q": q, "theta_hat": state.theta_hat.copy(), "v_theta": math.nan,
@@ -262,7 +264,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
                 "p_meas": aux[off["p_meas"]:off["p_meas"] + NR].copy(),
                 "n_visible": int(aux[AUX["n_visible"]]), "limit_hits": hits}
         info["e"] = info["p"] - self.p_d
-        st.x[:N_JOINTS] = qn
-        st.x[N_JOINTS] += dt * 1.0
+        st.x[:nj] = qn
+        st.x[nj] += dt * 1.0
         return st, info
 

@@ -28,7 +28,6 @@ from .base import ClosedLoopState
 from .closed_loop import project
 from .sampling import (
     AUX,
-    N_JOINTS,
     SamplingPlan,
     advance_joints,
     aux_offsets,
@@ -68,7 +67,7 @@ def exact_gamma_update(Gamma: NDArray[np.float64], Wbar: NDArray[np.float64], h:
 
 
 def initial_aux(plan: SamplingPlan, n_points: int) -> NDArray[np.float64]:
-    aux = np.zeros(aux_size(n_points, plan.latency_steps))
+    aux = np.zeros(aux_size(n_points, plan.n_joints, plan.latency_steps))
     aux[AUX["scale"]] = 1.0
     return aux
 
@@ -79,7 +78,7 @@ def record_frame(aux: NDArray[np.float64], off: dict[str, int], u: NDArray[np.fl
                  p_hat: NDArray[np.float64], z_hat: NDArray[np.float64], frame: int) -> None:
     """Write one frame's held command and its record into the camera-rate loop's aux block."""
     NR, n = p_meas.size, vis.size
-    aux[AUX["u"]:AUX["u"] + N_JOINTS] = u
+    aux[AUX["u"]:AUX["u"] + u.size] = u
     aux[AUX["scale"]], aux[AUX["n_proj"]] = scale, n_proj
     aux[AUX["n_visible"]] = int(np.sum(vis))
     aux[off["p_meas"]:off["p_meas"] + NR] = p_meas
@@ -136,7 +135,8 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
         self.adapt, self.n_params = bool(adapt), be.n_params
         self.theta = None if theta is None else np.asarray(theta, float)
         self.theta_used = theta_used
-        self.off = aux_offsets(self.n)
+        self.nj = plan.n_joints
+        self.off = aux_offsets(self.n, self.nj)
 
     def initial_state(self, q0: Any, theta_hat0: Any, Gamma0: Any) -> SampledState:
         base = ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
@@ -156,7 +156,7 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
         qm = q + plan.joint_noise[frame]
         R, xr = be.fkine(qm, self.dh)
         J = be.jacob0(qm, self.dh)
-        th = x[6:6 + p]
+        th = x[self.nj:self.nj + p]
         u, scale = self._control(R, xr, J, p_use, rows, th)
         p_hat, z_hat = be.predict(R, xr, th) if self.transpose or self.theta_used is None \
             else be.predict(R, xr, self.theta_used)
@@ -184,21 +184,21 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
     def _estimate(self, x: NDArray[np.float64], R: Any, xr: Any, J: Any, u: Any, p_use: Any,
                   pm: Any, rows: NDArray[np.bool_], p_hat: Any, z_hat: Any, h: float) -> int:
         """Θ̂, Γ and s over one frame (module docstring); returns the projections that acted."""
-        be, p = self.be, self.n_params
+        be, p, nj = self.be, self.n_params, self.nj
         W3, Wb = (np.asarray(a, float) for a in be.regressors(R, xr, J, u, p_use, self.p_d, p_hat))
         W3, Wb = W3 * rows[:, None], Wb * rows[:, None]
         e = p_use - self.p_d
         pt = np.where(rows, pm - p_hat, 0.0)
-        G = x[6 + p:6 + p + p * p].reshape(p, p, order="F")
-        th = x[6:6 + p].copy()
+        G = x[nj + p:nj + p + p * p].reshape(p, p, order="F")
+        th = x[nj:nj + p].copy()
         g = self.alpha * Wb.T @ pt + W3.T @ e
         td = G @ g
         Zd = np.asarray(be.depth_regressor(R, xr), float)
         sigma = np.zeros(self.n)
         n_proj = project(G, Zd, z_hat, self.eps, td, sigma)
         delta = h * td
-        x[6:6 + p] = th + delta
-        x[6 + p:6 + p + p * p] = exact_gamma_update(G, Wb, h).ravel(order="F")
+        x[nj:nj + p] = th + delta
+        x[nj + p:nj + p + p * p] = exact_gamma_update(G, Wb, h).ravel(order="F")
         if self.theta is not None and math.isfinite(x[-1]):
             c = g - Zd.T @ sigma
             tt = self.theta - th
@@ -210,7 +210,8 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
     def _step(self, state: SampledState, dt: float) -> tuple[SampledState, dict[str, Any]]:
         x, aux = state.x.copy(), state.aux.copy()
         be, plan, o, NR = self.be, self.plan, self.off, 2 * self.n
-        q = x[:N_JOINTS].copy()
+        nj = self.nj
+        q = x[:nj].copy()
         k, frame, L = int(aux[AUX["k"]]), int(aux[AUX["frame"]]), plan.latency_steps
         R, xr = be.fkine(q, self.dh)
         pix, z = be.pixels(*self.truth, R, xr)
@@ -218,12 +219,12 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
         aux[o["hist"] + slot * NR:o["hist"] + (slot + 1) * NR] = pix
         if frame < plan.n_frames and k == int(plan.frame_steps[frame]):
             self._frame(x, aux, q, frame)
-        u = aux[AUX["u"]:AUX["u"] + N_JOINTS].copy()
-        at = aux[AUX["at_limit"]:AUX["at_limit"] + N_JOINTS]
+        u = aux[AUX["u"]:AUX["u"] + nj].copy()
+        at = aux[o["at_limit"]:o["at_limit"] + nj]
         qn, hits = advance_joints(q, u, dt, plan, at)
         aux[AUX["hits"]] += hits
         aux[AUX["k"]] = k + 1
-        info = {"q": q, "theta_hat": state.x[6:6 + self.n_params].copy(), "v_theta": float(state.x[-1]),
+        info = {"q": q, "theta_hat": state.x[nj:nj + self.n_params].copy(), "v_theta": float(state.x[-1]),
                 "u": u, "p": np.asarray(pix, float), "z": np.asarray(z, float),
                 "p_hat": aux[o["p_hat"]:o["p_hat"] + NR].copy(),
                 "z_hat": aux[o["z_hat"]:o["z_hat"] + self.n].copy(),
@@ -231,6 +232,6 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
                 "p_meas": aux[o["p_meas"]:o["p_meas"] + NR].copy(),
                 "n_visible": int(aux[AUX["n_visible"]]), "limit_hits": hits}
         info["e"] = info["p"] - self.p_d
-        x[:N_JOINTS] = qn
+        x[:nj] = qn
         return SampledState(x, self.n_params, aux), info
 

@@ -8,7 +8,7 @@ hold h_n = (k_{n+1} − k_n)·dt. A frame delivers the true pixels of step max(k
 L = round(latency_s/dt), through the true lens (radial distortion k1, k2 in normalized
 coordinates), plus Gaussian noise, rounded to the quantization grid. The noise is drawn once,
 before the run, from ``numpy.random.default_rng(seed)``: first every frame's pixel noise
-(n_frames × 2N), then every frame's joint noise (n_frames × 6), so every backend sees the
+(n_frames × 2N), then every frame's joint noise (n_frames × n_joints), so every backend sees the
 same draws.
 """
 from __future__ import annotations
@@ -19,25 +19,25 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AUX", "N_JOINTS", "SamplingPlan", "aux_size", "distort", "make_plan", "measure"]
+__all__ = ["AUX", "SamplingPlan", "aux_offsets", "aux_size", "distort", "make_plan", "measure"]
 
-N_JOINTS = 6
-# the loop's extra state (after q, Θ̂, Γ, s): scalars, then vectors; ``hist`` is a ring of the
-# last L + 1 true pixel vectors
-AUX = {"k": 0, "frame": 1, "scale": 2, "n_proj": 3, "hits": 4, "n_visible": 5, "u": 6,
-       "at_limit": 12, "vectors": 18}
+# the loop's extra state (after the loop's own state): six scalars, the held u (one entry a
+# joint), then (aux_offsets) the joints at a limit, p_meas, p_hat, z_hat, visible and ``hist``,
+# a ring of the last L + 1 true pixel vectors; the AUX_ defines of the sensing header
+AUX = {"k": 0, "frame": 1, "scale": 2, "n_proj": 3, "hits": 4, "n_visible": 5, "u": 6}
 
 
-def aux_offsets(n_points: int) -> dict[str, int]:
+def aux_offsets(n_points: int, n_joints: int) -> dict[str, int]:
     """Offsets of the vector entries of the extra state."""
     NR = 2 * n_points
-    o = AUX["vectors"]
-    return {"p_meas": o, "p_hat": o + NR, "z_hat": o + 2 * NR, "visible": o + 2 * NR + n_points,
-            "hist": o + 2 * NR + 2 * n_points}
+    at = AUX["u"] + n_joints
+    o = at + n_joints
+    return {"at_limit": at, "p_meas": o, "p_hat": o + NR, "z_hat": o + 2 * NR,
+            "visible": o + 2 * NR + n_points, "hist": o + 2 * NR + 2 * n_points}
 
 
-def aux_size(n_points: int, latency_steps: int) -> int:
-    return aux_offsets(n_points)["hist"] + (latency_steps + 1) * 2 * n_points
+def aux_size(n_points: int, n_joints: int, latency_steps: int) -> int:
+    return aux_offsets(n_points, n_joints)["hist"] + (latency_steps + 1) * 2 * n_points
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class SamplingPlan:
     frame_steps: NDArray[np.int32]      # step index of each frame
     hold_s: NDArray[np.float64]         # h_n, seconds until the next frame
     pixel_noise: NDArray[np.float64]    # n_frames × 2N
-    joint_noise: NDArray[np.float64]    # n_frames × 6
+    joint_noise: NDArray[np.float64]    # n_frames × n_joints
     latency_steps: int
     quantization_px: float
     k1: float
@@ -63,6 +63,10 @@ class SamplingPlan:
     def n_frames(self) -> int:
         return int(self.frame_steps.size)
 
+    @property
+    def n_joints(self) -> int:
+        return int(self.joint_noise.shape[1])
+
 
 def make_plan(scenario: Any, n_steps: int, dt: float) -> SamplingPlan:
     """The frames, holds and noise of a run of ``n_steps`` steps of ``dt``."""
@@ -77,7 +81,7 @@ def make_plan(scenario: Any, n_steps: int, dt: float) -> SamplingPlan:
     rng = np.random.default_rng(m.seed)
     NR = 2 * s.n_points
     pix = rng.standard_normal((steps.size, NR)) * m.noise_px
-    jnt = rng.standard_normal((steps.size, N_JOINTS)) * m.joint_noise_rad
+    jnt = rng.standard_normal((steps.size, len(s.q0))) * m.joint_noise_rad
 
     def vec(v: Any) -> NDArray[np.float64] | None:
         return None if v is None else np.asarray(v, float)

@@ -101,7 +101,6 @@ def joint_limits(robot: Mapping[str, Any], n_joints: int
     return lo, hi
 
 
-SAMPLED_JOINTS = 6   # the sampled loop's extra state is laid out for six joints
 
 
 def parse_sensing(d: Mapping[str, Any], n_joints: int, dt: float, T: float) -> SensingSettings:
@@ -147,10 +146,6 @@ def parse_sensing(d: Mapping[str, Any], n_joints: int, dt: float, T: float) -> S
         joint_noise_rad=float(_num(rob.get("joint_noise_rad", 0.0), "robot.joint_noise_rad",
                                    ">=0")),
         seed=_pos_int(sen.get("seed", 0), "sensing.seed", 0), on_fov_exit=fov)
-    if settings.active and n_joints != SAMPLED_JOINTS:
-        raise ScenarioError("robot", f"the camera-rate loop (camera, sensing, monitors and joint-limit "
-                                     f"keys) runs {SAMPLED_JOINTS}-joint arms only so far; this arm "
-                                     f"has {n_joints} joints: remove those keys for the ideal loop")
     return settings
 
 
