@@ -22,7 +22,7 @@ import casadi as ca
 import symengine as se
 import sympy
 
-from . import casadi_functions, laws, layout, numpy_printer
+from . import casadi_functions, laws, layout, numpy_printer, sensing_layout
 from .errors import DerivationError
 from .geometry import CONFIGURATIONS
 from .model import Model
@@ -39,7 +39,8 @@ PUBLIC = ["theta", "pixels", "predict", "regressors", "Pi", "control", "interact
 
 # the modules whose content decides generated/ (verification code does not)
 DERIVATION_MODULES = ("symbols.py", "geometry.py", "parameterization.py", "model.py", "robot.py",
-                      "casadi_functions.py", "numpy_printer.py", "layout.py", "laws.py", "emit.py")
+                      "casadi_functions.py", "numpy_printer.py", "layout.py", "laws.py",
+                      "sensing_layout.py", "emit.py")
 
 
 def source_hash() -> str:
@@ -131,8 +132,10 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     _codegen(c_fns, f"{prefix}_functions", folder)
     subs, blk = _kernel_subs(m, fns["core"], c_fns, prefix, blocks, n_joints)
     _write_template("kernel", subs, folder / prefix)
+    sens_blk = sensing_layout.resolve({"N": m.n_points, "NR": 2 * m.n_points, "NJ": n_joints})
     sens_subs = dict(subs, GUARD=f"{prefix.upper()}_SENSING_H",
-                     SENSING_HEADER=f"{prefix}_sensing.h")
+                     SENSING_HEADER=f"{prefix}_sensing.h",
+                     SENSING_DEFINES=sensing_layout.c_defines(prefix, sens_blk))
     sens_subs["SAMPLING_CORE"] = _fragment("sampling_core", sens_subs)
     _write_template("sensing", sens_subs, folder / prefix)
     laws_entry, law_sensing_entry = _write_laws(sens_subs, folder / prefix)
@@ -150,6 +153,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         "kernel": _kernel_entry(subs, blk, prefix),
         "laws": laws_entry,
         "law_sensing": law_sensing_entry,
+        "sensing": sensing_layout.manifest_entry(sens_blk),
         "theta": [{"index": j, "name": e.name, "point": None if e.point is None else e.point + 1,
                    "group": e.group} for j, e in enumerate(par.entries)],
         "theta1": [list(map(int, idx)) for idx in par.theta1],

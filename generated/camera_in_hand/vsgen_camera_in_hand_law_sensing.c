@@ -781,8 +781,8 @@ static int frame(const double* params, const double* sensing, int n, const doubl
     if (status != 0) return status;
   }
   aux[AUX(SCALE)] = scale;
-  aux[AUX(NPROJ)] = (double)n_proj;
-  aux[AUX(NVISIBLE)] = (double)n_vis;
+  aux[AUX(N_PROJ)] = (double)n_proj;
+  aux[AUX(N_VISIBLE)] = (double)n_vis;
   memcpy(aux + AUX(P_MEAS), pm, sizeof(double) * NR);
   aux[AUX(FRAME)] = (double)(n + 1);
   return 0;
@@ -810,9 +810,9 @@ static void log_step(const double* aux, const double* work, int hits, double* in
   memcpy(info + LI_P_HAT, aux + AUX(P_HAT), sizeof(double) * NR);
   memcpy(info + LI_Z_HAT, aux + AUX(Z_HAT), sizeof(double) * NPTS);
   info[LI_SCALE] = aux[AUX(SCALE)];
-  info[LI_PROJECTIONS] = aux[AUX(NPROJ)];
+  info[LI_PROJECTIONS] = aux[AUX(N_PROJ)];
   memcpy(meas, aux + AUX(P_MEAS), sizeof(double) * NR);
-  meas[NR] = aux[AUX(NVISIBLE)];
+  meas[NR] = aux[AUX(N_VISIBLE)];
   meas[NR + 1] = (double)hits;
 }
 

@@ -345,8 +345,8 @@ static int frame(const double* params, const double* sensing, int n, const doubl
     if (status != 0) return status;
   }
   aux[AUX(SCALE)] = scale;
-  aux[AUX(NPROJ)] = (double)n_proj;
-  aux[AUX(NVISIBLE)] = (double)n_vis;
+  aux[AUX(N_PROJ)] = (double)n_proj;
+  aux[AUX(N_VISIBLE)] = (double)n_vis;
   memcpy(aux + AUX(P_MEAS), pm, sizeof(double) * NR);
   memcpy(aux + AUX(P_HAT), p_hat, sizeof(double) * NR);
   memcpy(aux + AUX(Z_HAT), z_hat, sizeof(double) * NPTS);
@@ -394,9 +394,9 @@ int vsgen_camera_in_hand_sensing_run(const double* params, const double* sensing
     memcpy(info + vsgen_camera_in_hand_INFO_P_HAT, aux + AUX(P_HAT), sizeof(double) * NR);
     memcpy(info + vsgen_camera_in_hand_INFO_Z_HAT, aux + AUX(Z_HAT), sizeof(double) * NPTS);
     info[vsgen_camera_in_hand_INFO_SCALE] = aux[AUX(SCALE)];
-    info[vsgen_camera_in_hand_INFO_PROJECTIONS] = aux[AUX(NPROJ)];
+    info[vsgen_camera_in_hand_INFO_PROJECTIONS] = aux[AUX(N_PROJ)];
     memcpy(meas, aux + AUX(P_MEAS), sizeof(double) * NR);
-    meas[NR] = aux[AUX(NVISIBLE)];
+    meas[NR] = aux[AUX(N_VISIBLE)];
     meas[NR + 1] = (double)hits;
   }
   return 0;

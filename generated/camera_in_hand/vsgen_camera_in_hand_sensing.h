@@ -12,9 +12,15 @@
 extern "C" {
 #endif
 
-/* The sensing configuration vector (doubles): latency in steps, quantization grid (px, 0 =
- * none), radial distortion k1, k2 of the true camera, image width and height (px), and 1 when
- * a feature outside the image drops out of the control (on_fov_exit = "continue"). */
+/* The sensing configuration vector (doubles; SENS_ offsets): latency in steps, quantization
+ * grid (px, 0 = none), radial distortion k1, k2 of the true camera, image width and height
+ * (px), and 1 when a feature outside the image drops out of the control (on_fov_exit =
+ * "continue").
+ * The loop's extra state (doubles; AUX_ offsets): step index, next frame, saturation scale and
+ * projections of the held command, joint-limit hits so far, visible features, the held u (NJ),
+ * the joints at a limit (NJ, 0/1), then p_meas (2N), p_hat (2N), z_hat (N), visible (N) of the
+ * last frame and, from AUX_HIST, a ring of the last latency + 1 true pixel vectors (2N each).
+ * Both tables come from derive/sensing_layout.py (manifest: sensing.layout). */
 #define vsgen_camera_in_hand_SENS_LATENCY 0
 #define vsgen_camera_in_hand_SENS_QUANT 1
 #define vsgen_camera_in_hand_SENS_K1 2
@@ -23,24 +29,19 @@ extern "C" {
 #define vsgen_camera_in_hand_SENS_HEIGHT 5
 #define vsgen_camera_in_hand_SENS_FOV_CONTINUE 6
 #define vsgen_camera_in_hand_SENS_SIZE 7
-
-/* The loop's extra state (doubles): step index, next frame, saturation scale and projections
- * of the held command, joint-limit hits so far, visible features, the held u (6), the joints
- * at a limit (6, 0/1), then p_meas (2N), p_hat (2N), z_hat (N), visible (N) of the last frame
- * and a ring of the last latency + 1 true pixel vectors (2N each). */
 #define vsgen_camera_in_hand_AUX_K 0
 #define vsgen_camera_in_hand_AUX_FRAME 1
 #define vsgen_camera_in_hand_AUX_SCALE 2
-#define vsgen_camera_in_hand_AUX_NPROJ 3
+#define vsgen_camera_in_hand_AUX_N_PROJ 3
 #define vsgen_camera_in_hand_AUX_HITS 4
-#define vsgen_camera_in_hand_AUX_NVISIBLE 5
+#define vsgen_camera_in_hand_AUX_N_VISIBLE 5
 #define vsgen_camera_in_hand_AUX_U 6
-#define vsgen_camera_in_hand_AUX_AT_LIMIT (vsgen_camera_in_hand_AUX_U + vsgen_camera_in_hand_NJ)
-#define vsgen_camera_in_hand_AUX_P_MEAS (vsgen_camera_in_hand_AUX_AT_LIMIT + vsgen_camera_in_hand_NJ)
-#define vsgen_camera_in_hand_AUX_P_HAT (vsgen_camera_in_hand_AUX_P_MEAS + vsgen_camera_in_hand_NR)
-#define vsgen_camera_in_hand_AUX_Z_HAT (vsgen_camera_in_hand_AUX_P_HAT + vsgen_camera_in_hand_NR)
-#define vsgen_camera_in_hand_AUX_VISIBLE (vsgen_camera_in_hand_AUX_Z_HAT + vsgen_camera_in_hand_N)
-#define vsgen_camera_in_hand_AUX_HIST (vsgen_camera_in_hand_AUX_VISIBLE + vsgen_camera_in_hand_N)
+#define vsgen_camera_in_hand_AUX_AT_LIMIT 12
+#define vsgen_camera_in_hand_AUX_P_MEAS 18
+#define vsgen_camera_in_hand_AUX_P_HAT 26
+#define vsgen_camera_in_hand_AUX_Z_HAT 34
+#define vsgen_camera_in_hand_AUX_VISIBLE 38
+#define vsgen_camera_in_hand_AUX_HIST 42
 #define vsgen_camera_in_hand_AUX_SIZE(latency) (vsgen_camera_in_hand_AUX_HIST + ((latency) + 1) * vsgen_camera_in_hand_NR)
 
 /* A log row of the measurement (doubles): p_meas (2N), visible features, new limit hits. */

@@ -18,25 +18,12 @@ from .c_backend import layout_hash
 from .law_loop import CLawLoop, LawOptions, LawState
 from .law_sampled import GAMMA_UPDATE_FAILED, LawSampledState
 from .sampled import initial_aux
-from .sampling import AUX, SamplingPlan
+from .sampling import SamplingPlan, SensingLayout, plan_arrays
 
-__all__ = ["CLawSampledLoop", "plan_arrays"]
+__all__ = ["CLawSampledLoop"]
 
 # the C's return codes whose failure the Python reference reports in its own words
 PYTHON_WORDS = {7: "damped normal equations not positive definite", 10: GAMMA_UPDATE_FAILED}
-
-
-def plan_arrays(plan: SamplingPlan) -> dict[str, Any]:
-    """The sampling plan as the C entry points take it: the SENS_ vector, the frames, holds and
-    noise (contiguous), and the limits (None: no limit)."""
-    return {"sensing": np.array([plan.latency_steps, plan.quantization_px, plan.k1, plan.k2,
-                                 plan.width, plan.height, 1.0 if plan.fov_continue else 0.0]),
-            "frames": np.ascontiguousarray(plan.frame_steps, dtype=np.int32),
-            "hold": np.ascontiguousarray(plan.hold_s, dtype=float),
-            "pix": np.ascontiguousarray(plan.pixel_noise, dtype=float),
-            "jnt": np.ascontiguousarray(plan.joint_noise, dtype=float),
-            "limits": [None if v is None else np.ascontiguousarray(v, dtype=float)
-                       for v in (plan.q_min, plan.q_max, plan.qd_max)]}
 
 
 def _ptr(a: NDArray[Any] | None) -> int | None:
@@ -60,7 +47,8 @@ class CLawSampledLoop:
         self.n_params, self.p_d = be.n_params, np.asarray(s.p_d, float)
         self.work = np.zeros(spec["work_size"])
         self.iwork = np.zeros(spec["iwork_size"], dtype=np.int64)
-        self.arrays = plan_arrays(plan)
+        self.layout = SensingLayout(be.spec)
+        self.arrays = plan_arrays(plan, self.layout)
         VP = ct.c_void_p
         self._run = getattr(lib, f"{pre}_law_sensing_run")
         self._run.restype = ct.c_int
@@ -71,7 +59,7 @@ class CLawSampledLoop:
                       ) -> LawSampledState:
         base = LawState.initial(q0, theta_hat0, Gamma0)
         q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
-        return LawSampledState(base.x, self.plan.n_joints, base.n_params, initial_aux(self.plan, self.n),
+        return LawSampledState(base.x, self.plan.n_joints, base.n_params, initial_aux(self.plan, self.layout),
                                q_hist)
 
     def _detail(self, status: int) -> str:
@@ -98,7 +86,8 @@ class CLawSampledLoop:
             meas.ctypes.data, self.work.ctypes.data, self.iwork.ctypes.data)
         logs = self._logs(small, info, meas)
         if status != 0:      # AUX_K counts the steps done: the failed step's rows are not kept
-            at = int(aux[AUX["k"]] - state.aux[AUX["k"]])
+            k = self.layout.aux["k"]
+            at = int(aux[k] - state.aux[k])
             raise LoopFailure(self._detail(status), at, {k: v[:at] for k, v in logs.items()})
         return LawSampledState(x, self.plan.n_joints, self.n_params, aux, q_hist), logs
 

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from .base import BackendError, ClosedLoopState
 from .c_backend import STATE_ORDER, CClosedLoop
 from .sampled import SampledState, initial_aux
-from .sampling import SamplingPlan
+from .sampling import SamplingPlan, SensingLayout, plan_arrays
 
 __all__ = ["CSampledLoop"]
 
@@ -39,18 +39,12 @@ class CSampledLoop:
             getattr(lib, f"{pre}_{fn}").restype = ct.c_int
         self.work = np.zeros(getattr(lib, f"{pre}_sensing_work_size")())
         self.iwork = np.zeros(getattr(lib, f"{pre}_sensing_iwork_size")(), dtype=np.int64)
-        self.sensing = np.array([plan.latency_steps, plan.quantization_px, plan.k1, plan.k2,
-                                 plan.width, plan.height, 1.0 if plan.fov_continue else 0.0])
-        self.frames = np.ascontiguousarray(plan.frame_steps, dtype=np.int32)
-        self.hold = np.ascontiguousarray(plan.hold_s, dtype=float)
-        self.pix = np.ascontiguousarray(plan.pixel_noise, dtype=float)
-        self.jnt = np.ascontiguousarray(plan.joint_noise, dtype=float)
-        self.limits = [None if v is None else np.ascontiguousarray(v, dtype=float)
-                       for v in (plan.q_min, plan.q_max, plan.qd_max)]
+        self.layout = SensingLayout(be.spec)
+        self.arrays = plan_arrays(plan, self.layout)
 
     def initial_state(self, q0: Any, theta_hat0: Any, Gamma0: Any) -> SampledState:
         base = ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
-        return SampledState(base.x, base.n_params, initial_aux(self.plan, self.n))
+        return SampledState(base.x, base.n_params, initial_aux(self.plan, self.layout))
 
     def _ptr(self, a: NDArray[Any] | None) -> int | None:
         return None if a is None else a.ctypes.data
@@ -65,10 +59,11 @@ class CSampledLoop:
         small = np.empty((k, lay.size("small")))
         info = np.empty((k, kern.n_info))
         meas = np.empty((k, NR + 2))
-        lo, hi, qd = (self._ptr(v) for v in self.limits)
-        status = self._run(kern._pp, self.sensing.ctypes.data, self.frames.ctypes.data,
-                           int(self.frames.size), self.hold.ctypes.data, self.pix.ctypes.data,
-                           self.jnt.ctypes.data, lo, hi, qd, x.ctypes.data, aux.ctypes.data, k,
+        a = self.arrays
+        lo, hi, qd = (self._ptr(v) for v in a["limits"])
+        status = self._run(kern._pp, a["sensing"].ctypes.data, a["frames"].ctypes.data,
+                           int(a["frames"].size), a["hold"].ctypes.data, a["pix"].ctypes.data,
+                           a["jnt"].ctypes.data, lo, hi, qd, x.ctypes.data, aux.ctypes.data, k,
                            float(dt), small.ctypes.data, info.ctypes.data, meas.ctypes.data,
                            self.work.ctypes.data, self.iwork.ctypes.data)
         if status == ERR_GAMMA_UPDATE:

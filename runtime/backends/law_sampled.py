@@ -53,7 +53,7 @@ from vsgen.runtime.laws.base import LoopFailure  # type: ignore[import-not-found
 from .base import BackendError
 from .law_loop import LawOptions, LawState, law_command, recorded_estimate, theta_rate
 from .sampled import SAMPLED_ROW_KEYS, HeldLoopDriver, exact_gamma_update, initial_aux, record_frame
-from .sampling import AUX, SamplingPlan, advance_joints, aux_offsets, limit_rates, measure, visible
+from .sampling import SamplingPlan, SensingLayout, advance_joints, limit_rates, measure, visible
 
 __all__ = ["GAMMA_UPDATE_FAILED", "LawSampledState", "PythonLawSampledLoop",
            "checked_gamma_update", "excitation_command", "expm", "transpose_hold_step"]
@@ -65,7 +65,7 @@ GAMMA_UPDATE_FAILED = ("the frame's Gamma update: I/(2h) + Wbar Gamma Wbar' not 
 
 class LawSampledState(LawState):
     """The laws' state x = [q, t, Θ̂, Γ, H] plus the camera loop's ``aux``
-    (:data:`~vsgen.runtime.backends.sampling.AUX`) and ``q_hist``, the joint positions of the
+    (:class:`~vsgen.runtime.backends.sampling.SensingLayout`) and ``q_hist``, the joint positions of the
     last L + 1 steps (the ring of the pixel history)."""
 
     def __init__(self, x: Array, n_joints: int, n_params: int, aux: Array, q_hist: Array) -> None:
@@ -136,13 +136,14 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         self.truth = (s.A_bar, s.R_c, s.p_c, s.x_p)
         self.dh, self.p_d, self.n = s.dh, np.asarray(s.p_d, float), s.n_points
         self.n_params, self.nj = be.n_params, plan.n_joints
-        self.off = aux_offsets(self.n, self.nj)
+        self.layout = SensingLayout(be.spec)
+        self.off = self.layout.aux
 
     def initial_state(self, q0: ArrayLike, theta_hat0: ArrayLike, Gamma0: ArrayLike
                       ) -> LawSampledState:
         base = LawState.initial(q0, theta_hat0, Gamma0)
         q_hist = np.tile(base.q, (self.plan.latency_steps + 1, 1))
-        return LawSampledState(base.x, self.nj, base.n_params, initial_aux(self.plan, self.n),
+        return LawSampledState(base.x, self.nj, base.n_params, initial_aux(self.plan, self.layout),
                                q_hist)
 
     def step(self, state: LawSampledState, dt: float, method: str = "rk4"
@@ -171,7 +172,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
     def _frame(self, st: LawSampledState, q: Array, frame: int) -> None:
         """Process frame ``frame``: measure, command, update the estimate (in place)."""
         be, plan, o, off, aux = self.be, self.plan, self.opts, self.off, st.aux
-        k, L, NR = int(aux[AUX["k"]]), plan.latency_steps, 2 * self.n
+        k, L, NR = int(aux[off["k"]]), plan.latency_steps, 2 * self.n
         src = max(k - L, 0) % (L + 1)
         pm = measure(aux[off["hist"] + src * NR:off["hist"] + (src + 1) * NR], plan, frame)
         vis = visible(pm, plan)
@@ -243,7 +244,7 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         st = state.copy()
         be, plan, off, NR, aux = self.be, self.plan, self.off, 2 * self.n, st.aux
         q = st.q.copy()
-        k, frame, L = int(aux[AUX["k"]]), int(aux[AUX["frame"]]), plan.latency_steps
+        k, frame, L = int(aux[off["k"]]), int(aux[off["frame"]]), plan.latency_steps
         R, xr = be.fkine(q, self.dh)
         pix, z = be.pixels(*self.truth, R, xr)
         slot = k % (L + 1)
@@ -252,17 +253,17 @@ class PythonLawSampledLoop(HeldLoopDriver[LawSampledState]):
         if frame < plan.n_frames and k == int(plan.frame_steps[frame]):
             self._frame(st, q, frame)
         nj, at = self.nj, self.off["at_limit"]
-        u = aux[AUX["u"]:AUX["u"] + nj].copy()
+        u = aux[off["u"]:off["u"] + nj].copy()
         qn, hits = advance_joints(q, u, dt, plan, aux[at:at + nj])
-        aux[AUX["hits"]] += hits
-        aux[AUX["k"]] = k + 1
+        aux[off["hits"]] += hits
+        aux[off["k"]] = k + 1
         info = {"q": q, "theta_hat": state.theta_hat.copy(), "v_theta": math.nan,
                 "u": u, "p": np.asarray(pix, float), "z": np.asarray(z, float),
                 "p_hat": aux[off["p_hat"]:off["p_hat"] + NR].copy(),
                 "z_hat": aux[off["z_hat"]:off["z_hat"] + self.n].copy(),
-                "scale": float(aux[AUX["scale"]]), "proj_active": int(aux[AUX["n_proj"]]),
+                "scale": float(aux[off["scale"]]), "proj_active": int(aux[off["n_proj"]]),
                 "p_meas": aux[off["p_meas"]:off["p_meas"] + NR].copy(),
-                "n_visible": int(aux[AUX["n_visible"]]), "limit_hits": hits}
+                "n_visible": int(aux[off["n_visible"]]), "limit_hits": hits}
         info["e"] = info["p"] - self.p_d
         st.x[:nj] = qn
         st.x[nj] += dt * 1.0

@@ -27,11 +27,9 @@ from numpy.typing import NDArray
 from .base import ClosedLoopState
 from .closed_loop import project
 from .sampling import (
-    AUX,
     SamplingPlan,
+    SensingLayout,
     advance_joints,
-    aux_offsets,
-    aux_size,
     limit_rates,
     measure,
     visible,
@@ -47,7 +45,7 @@ SAMPLED_ROW_KEYS = ("q", "theta_hat", "v_theta", "u", "p", "z", "p_hat", "z_hat"
 
 class SampledState(ClosedLoopState):
     """The kernel's state x = [q, Θ̂, Γ, s] plus the loop's extra state ``aux``
-    (:data:`~vsgen.runtime.backends.sampling.AUX`)."""
+    (:class:`~vsgen.runtime.backends.sampling.SensingLayout`)."""
 
     def __init__(self, x: NDArray[np.float64], n_params: int, aux: NDArray[np.float64]) -> None:
         super().__init__(x, n_params)
@@ -66,9 +64,9 @@ def exact_gamma_update(Gamma: NDArray[np.float64], Wbar: NDArray[np.float64], h:
     return np.triu(G) + np.triu(G, 1).T
 
 
-def initial_aux(plan: SamplingPlan, n_points: int) -> NDArray[np.float64]:
-    aux = np.zeros(aux_size(n_points, plan.n_joints, plan.latency_steps))
-    aux[AUX["scale"]] = 1.0
+def initial_aux(plan: SamplingPlan, layout: SensingLayout) -> NDArray[np.float64]:
+    aux = np.zeros(layout.aux_size(plan.latency_steps))
+    aux[layout.aux["scale"]] = 1.0
     return aux
 
 
@@ -78,14 +76,14 @@ def record_frame(aux: NDArray[np.float64], off: dict[str, int], u: NDArray[np.fl
                  p_hat: NDArray[np.float64], z_hat: NDArray[np.float64], frame: int) -> None:
     """Write one frame's held command and its record into the camera-rate loop's aux block."""
     NR, n = p_meas.size, vis.size
-    aux[AUX["u"]:AUX["u"] + u.size] = u
-    aux[AUX["scale"]], aux[AUX["n_proj"]] = scale, n_proj
-    aux[AUX["n_visible"]] = int(np.sum(vis))
+    aux[off["u"]:off["u"] + u.size] = u
+    aux[off["scale"]], aux[off["n_proj"]] = scale, n_proj
+    aux[off["n_visible"]] = int(np.sum(vis))
     aux[off["p_meas"]:off["p_meas"] + NR] = p_meas
     aux[off["p_hat"]:off["p_hat"] + NR] = p_hat
     aux[off["z_hat"]:off["z_hat"] + n] = z_hat
     aux[off["visible"]:off["visible"] + n] = vis
-    aux[AUX["frame"]] = frame + 1
+    aux[off["frame"]] = frame + 1
 
 S = TypeVar("S")
 
@@ -136,18 +134,19 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
         self.theta = None if theta is None else np.asarray(theta, float)
         self.theta_used = theta_used
         self.nj = plan.n_joints
-        self.off = aux_offsets(self.n, self.nj)
+        self.layout = SensingLayout(be.spec)
+        self.off = self.layout.aux
 
     def initial_state(self, q0: Any, theta_hat0: Any, Gamma0: Any) -> SampledState:
         base = ClosedLoopState.initial(q0, theta_hat0, Gamma0, self.theta)
-        return SampledState(base.x, base.n_params, initial_aux(self.plan, self.n))
+        return SampledState(base.x, base.n_params, initial_aux(self.plan, self.layout))
 
     # ------------------------------------------------------------ one frame
     def _frame(self, x: NDArray[np.float64], aux: NDArray[np.float64], q: NDArray[np.float64],
                frame: int) -> None:
         """Process frame ``frame``: measure, control, update the estimate (in place)."""
         be, plan, o, p = self.be, self.plan, self.off, self.n_params
-        k, L, NR = int(aux[AUX["k"]]), plan.latency_steps, 2 * self.n
+        k, L, NR = int(aux[o["k"]]), plan.latency_steps, 2 * self.n
         src = max(k - L, 0) % (L + 1)
         pm = measure(aux[o["hist"] + src * NR:o["hist"] + (src + 1) * NR], plan, frame)
         vis = visible(pm, plan)
@@ -212,25 +211,25 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
         be, plan, o, NR = self.be, self.plan, self.off, 2 * self.n
         nj = self.nj
         q = x[:nj].copy()
-        k, frame, L = int(aux[AUX["k"]]), int(aux[AUX["frame"]]), plan.latency_steps
+        k, frame, L = int(aux[o["k"]]), int(aux[o["frame"]]), plan.latency_steps
         R, xr = be.fkine(q, self.dh)
         pix, z = be.pixels(*self.truth, R, xr)
         slot = k % (L + 1)
         aux[o["hist"] + slot * NR:o["hist"] + (slot + 1) * NR] = pix
         if frame < plan.n_frames and k == int(plan.frame_steps[frame]):
             self._frame(x, aux, q, frame)
-        u = aux[AUX["u"]:AUX["u"] + nj].copy()
+        u = aux[o["u"]:o["u"] + nj].copy()
         at = aux[o["at_limit"]:o["at_limit"] + nj]
         qn, hits = advance_joints(q, u, dt, plan, at)
-        aux[AUX["hits"]] += hits
-        aux[AUX["k"]] = k + 1
+        aux[o["hits"]] += hits
+        aux[o["k"]] = k + 1
         info = {"q": q, "theta_hat": state.x[nj:nj + self.n_params].copy(), "v_theta": float(state.x[-1]),
                 "u": u, "p": np.asarray(pix, float), "z": np.asarray(z, float),
                 "p_hat": aux[o["p_hat"]:o["p_hat"] + NR].copy(),
                 "z_hat": aux[o["z_hat"]:o["z_hat"] + self.n].copy(),
-                "scale": float(aux[AUX["scale"]]), "proj_active": int(aux[AUX["n_proj"]]),
+                "scale": float(aux[o["scale"]]), "proj_active": int(aux[o["n_proj"]]),
                 "p_meas": aux[o["p_meas"]:o["p_meas"] + NR].copy(),
-                "n_visible": int(aux[AUX["n_visible"]]), "limit_hits": hits}
+                "n_visible": int(aux[o["n_visible"]]), "limit_hits": hits}
         info["e"] = info["p"] - self.p_d
         x[:nj] = qn
         return SampledState(x, self.n_params, aux), info

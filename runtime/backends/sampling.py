@@ -1,6 +1,6 @@
 """The sensing model shared by every route of the camera-rate loop: when frames are taken, what a
 frame delivers, the pre-drawn noise, and the loop's extra state (its flat layout is the C
-entry point's too).
+entry point's too: :class:`SensingLayout`).
 
 Frames: frame n is processed at step k_n = round(n / (rate_hz·dt)) (every step without
 ``rate_hz``); the controller holds u over [k_n, k_{n+1}) and the estimator integrates over the
@@ -13,31 +13,43 @@ same draws.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AUX", "SamplingPlan", "aux_offsets", "aux_size", "distort", "make_plan", "measure"]
+from .base import BackendError
 
-# the loop's extra state (after the loop's own state): six scalars, the held u (one entry a
-# joint), then (aux_offsets) the joints at a limit, p_meas, p_hat, z_hat, visible and ``hist``,
-# a ring of the last L + 1 true pixel vectors; the AUX_ defines of the sensing header
-AUX = {"k": 0, "frame": 1, "scale": 2, "n_proj": 3, "hits": 4, "n_visible": 5, "u": 6}
+__all__ = ["SensingLayout", "SamplingPlan", "distort", "make_plan", "measure", "plan_arrays"]
 
+class SensingLayout:
+    """The camera-rate loops' two layouts from the manifest's ``sensing.layout`` (one table in
+    derive; the C header's SENS_ and AUX_ defines come from it too): ``aux`` maps every entry of
+    the extra state to its offset (``hist``, the ring of the last latency + 1 true pixel vectors,
+    last), ``sens_vector`` packs a plan's configuration by name."""
 
-def aux_offsets(n_points: int, n_joints: int) -> dict[str, int]:
-    """Offsets of the vector entries of the extra state."""
-    NR = 2 * n_points
-    at = AUX["u"] + n_joints
-    o = at + n_joints
-    return {"at_limit": at, "p_meas": o, "p_hat": o + NR, "z_hat": o + 2 * NR,
-            "visible": o + 2 * NR + n_points, "hist": o + 2 * NR + 2 * n_points}
+    def __init__(self, spec: Mapping[str, Any]) -> None:
+        entry = spec.get("sensing")
+        if entry is None:
+            raise BackendError("generated code has no sensing layout: run `vsgen derive`")
+        self.aux = {str(e["name"]): int(e["offset"]) for e in entry["layout"]["aux"]}
+        self.aux["hist"] = int(entry["aux_hist"])
+        self._sens = entry["layout"]["sens"]
+        self.n_rows = 2 * int(spec["sizes"]["N"])
 
+    def aux_size(self, latency_steps: int) -> int:
+        return self.aux["hist"] + (latency_steps + 1) * self.n_rows
 
-def aux_size(n_points: int, n_joints: int, latency_steps: int) -> int:
-    return aux_offsets(n_points, n_joints)["hist"] + (latency_steps + 1) * 2 * n_points
+    def sens_vector(self, plan: SamplingPlan) -> NDArray[np.float64]:
+        values = {"latency": plan.latency_steps, "quant": plan.quantization_px, "k1": plan.k1,
+                  "k2": plan.k2, "width": plan.width, "height": plan.height,
+                  "fov_continue": 1.0 if plan.fov_continue else 0.0}
+        out = np.zeros(sum(int(e["size"]) for e in self._sens))
+        for e in self._sens:
+            out[int(e["offset"])] = values[str(e["name"])]
+        return out
 
 
 @dataclass(frozen=True)
@@ -91,6 +103,18 @@ def make_plan(scenario: Any, n_steps: int, dt: float) -> SamplingPlan:
         k1=m.distortion[0], k2=m.distortion[1], width=float(s.width), height=float(s.height),
         fov_continue=m.on_fov_exit == "continue", q_min=vec(m.q_min), q_max=vec(m.q_max),
         qd_max=vec(m.qd_max), A_bar=np.asarray(s.A_bar, float))
+
+
+def plan_arrays(plan: SamplingPlan, layout: SensingLayout) -> dict[str, Any]:
+    """The sampling plan as the C entry points take it: the SENS_ vector, the frames, holds and
+    noise (contiguous), and the limits (None: no limit)."""
+    return {"sensing": layout.sens_vector(plan),
+            "frames": np.ascontiguousarray(plan.frame_steps, dtype=np.int32),
+            "hold": np.ascontiguousarray(plan.hold_s, dtype=float),
+            "pix": np.ascontiguousarray(plan.pixel_noise, dtype=float),
+            "jnt": np.ascontiguousarray(plan.joint_noise, dtype=float),
+            "limits": [None if v is None else np.ascontiguousarray(v, dtype=float)
+                       for v in (plan.q_min, plan.q_max, plan.qd_max)]}
 
 
 def distort(p: NDArray[np.float64], A_bar: NDArray[np.float64], k1: float, k2: float

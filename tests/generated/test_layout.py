@@ -142,3 +142,66 @@ def test_same_size_reordering_of_the_manifest_is_refused(tmp_path, monkeypatch):
     s = sc.load("S2")
     with pytest.raises(BackendError, match="layout"):
         be.closed_loop(s.A_bar, s.R_c, s.p_c, s.x_p, s.dh, s.p_d, 1e-4, 11.0, 0.05, 1.0)
+
+
+# ---------------------------------------------------------------- the camera-rate loops' layouts
+def test_sensing_defines_and_manifest_come_from_the_table():
+    from vsgen.derive import sensing_layout
+    from vsgen.runtime.backends.sampling import SensingLayout
+    m = load_manifest()
+    for cfg in CONFIGS:
+        spec = m.config(cfg)
+        n, nj = spec["sizes"]["N"], m.n_joints
+        blocks = sensing_layout.resolve({"N": n, "NR": 2 * n, "NJ": nj})
+        assert spec["sensing"]["layout"] == blocks
+        header = (m.root / cfg / f"vsgen_{cfg}_sensing.h").read_text()
+        defines = dict(re.findall(rf"#define vsgen_{cfg}_((?:SENS|AUX)_\w+) (\d+)\b", header))
+        for tag, block in (("SENS", "sens"), ("AUX", "aux")):
+            for e in blocks[block]:
+                assert int(defines[f"{tag}_{e['name'].upper()}"]) == e["offset"], e
+        lay = SensingLayout(spec)
+        assert lay.aux["hist"] == int(defines["AUX_HIST"]) == layout.total(blocks["aux"])
+        assert lay.aux["at_limit"] == lay.aux["u"] + nj
+    for name in ("sensing", "law_sensing"):
+        c = (m.root / "camera_in_hand" / f"vsgen_camera_in_hand_{name}.c").read_text()
+        assert not re.search(r"aux\[\d|sensing\[\d", c), f"hand-written offset in {name}.c"
+
+
+def test_the_sensing_layout_follows_the_number_of_joints():
+    from vsgen.derive import sensing_layout
+    six, seven = ({e["name"]: e["offset"] for e in sensing_layout.resolve(
+        {"N": 4, "NR": 8, "NJ": nj})["aux"]} for nj in (6, 7))
+    assert seven["at_limit"] - six["at_limit"] == 1 and seven["p_meas"] - six["p_meas"] == 2
+
+
+@pytest.fixture(scope="module")
+def sensing_permuted_tree(tmp_path_factory):
+    from vsgen.derive import sensing_layout
+    out = tmp_path_factory.mktemp("sensing_permuted") / "generated"
+    mp = pytest.MonkeyPatch()
+    mp.setattr(sensing_layout, "SENS", tuple(reversed(sensing_layout.SENS)))
+    mp.setattr(sensing_layout, "AUX", tuple(reversed(sensing_layout.AUX)))
+    try:
+        emit.generate(out, 4)
+    finally:
+        mp.undo()
+    return out
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("law", ["adaptive", "dls", "hybrid"])
+def test_permuted_sensing_layout_c_agrees_with_python(sensing_permuted_tree, tmp_path,
+                                                      monkeypatch, law):
+    from vsgen.runtime.sim.simulation import Simulation
+    monkeypatch.setenv("VSGEN_CACHE", str(tmp_path / "cache"))
+    m = load_manifest(sensing_permuted_tree)
+    lay = m.config("camera_in_hand")["sensing"]["layout"]
+    assert lay["sens"][0]["name"] == "fov_continue" and lay["aux"][0]["name"] == "visible"
+    s = sc.with_overrides(sc.load("S1_CAMERA"), {"integrator.T": 1.2,
+                                                 "monitors.on_fov_exit": "continue"})
+    c = Simulation(s, CBackend(m, "camera_in_hand"), law).run()
+    py = Simulation(s, CasadiBackend(load_manifest(), "camera_in_hand"), law).run()
+    moved = float(np.max(np.abs(py.trajectory["q"][-1] - py.trajectory["q"][0])))
+    assert moved > 1e-3 and c.summary["status"] == py.summary["status"]
+    np.testing.assert_array_equal(c.trajectory["p_meas"], py.trajectory["p_meas"])
+    assert np.max(np.abs(c.trajectory["q"] - py.trajectory["q"])) <= 1e-9 * moved

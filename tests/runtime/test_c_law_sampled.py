@@ -26,8 +26,9 @@ from vsgen.runtime import scenario as sc
 from vsgen.runtime.backends import law_sampled
 from vsgen.runtime.backends.c_law_sampled import CLawSampledLoop
 from vsgen.runtime.backends.law_sampled import PythonLawSampledLoop
+from vsgen.runtime.backends.manifest import load_manifest
 from vsgen.runtime.backends.sampled import SAMPLED_ROW_KEYS
-from vsgen.runtime.backends.sampling import AUX
+from vsgen.runtime.backends.sampling import SensingLayout
 from vsgen.runtime.laws.base import LoopFailure
 from vsgen.runtime.sim.simulation import Simulation
 
@@ -95,7 +96,8 @@ def _states_agree(a, b, tol: float = TOL) -> None:
     for name in ("q", "Gamma", "H"):
         assert _rel(getattr(a, name), getattr(b, name)) <= tol, name
     assert _rel(a.theta_hat, b.theta_hat) <= tol
-    counts = [AUX[k] for k in ("k", "frame", "n_proj", "hits", "n_visible")]
+    aux = SensingLayout(load_manifest().config("camera_in_hand")).aux
+    counts = [aux[k] for k in ("k", "frame", "n_proj", "hits", "n_visible")]
     assert np.array_equal(a.aux[counts], b.aux[counts]) and _rel(a.aux, b.aux) <= tol
     assert np.array_equal(a.q_hist, b.q_hist) or _rel(a.q_hist, b.q_hist) <= tol
 

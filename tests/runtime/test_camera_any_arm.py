@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from vsgen.runtime import scenario as sc
-from vsgen.runtime.backends.sampling import AUX, aux_offsets, aux_size
 from vsgen.runtime.scenario.builder import new_input
 from vsgen.runtime.sim.simulation import simulate
 
@@ -22,13 +21,6 @@ CAMERA = {"integrator.T": 0.5, "camera.rate_hz": 30.0, "camera.latency_s": 0.033
 @pytest.fixture(scope="module")
 def panda() -> sc.Scenario:
     return sc.with_overrides(sc.from_input(new_input("panda", Q_D)), CAMERA)
-
-
-def test_the_extra_state_follows_the_number_of_joints() -> None:
-    six, seven = aux_offsets(4, 6), aux_offsets(4, 7)
-    assert six["at_limit"] == AUX["u"] + 6 and seven["at_limit"] == AUX["u"] + 7
-    assert seven["p_meas"] - six["p_meas"] == 2                  # u and the limit flags
-    assert aux_size(4, 7, 33) - aux_size(4, 6, 33) == 2
 
 
 def _tight_limits(s: sc.Scenario) -> sc.Scenario:
