@@ -15,6 +15,7 @@ from vsgen.runtime.laws.base import LoopFailure  # type: ignore[import-not-found
 
 from .base import BackendError
 from .c_backend import layout_hash
+from .c_sampled import measured_rows
 from .law_loop import CLawLoop, LawOptions, LawState
 from .law_sampled import GAMMA_UPDATE_FAILED, LawSampledState
 from .sampled import initial_aux
@@ -94,16 +95,10 @@ class CLawSampledLoop:
     def _logs(self, small: NDArray[Any], info: NDArray[Any], meas: NDArray[Any]
               ) -> dict[str, NDArray[Any]]:
         """The rows (SAMPLED_ROW_KEYS) of the C's log blocks."""
-        nj, p, lay, NR, k = self.plan.n_joints, self.n_params, self.ideal.lay, 2 * self.n, len(small)
+        nj, p, k = self.plan.n_joints, self.n_params, len(small)
         logs: dict[str, NDArray[Any]] = {"q": small[:, :nj], "theta_hat": small[:, nj + 1:nj + 1 + p],
                                          "v_theta": np.full(k, math.nan)}
-        for name in ("u", "p", "z", "p_hat", "z_hat"):
-            logs[name] = lay.view("info", info, name)
-        logs["scale"] = lay.view("info", info, "scale")[:, 0]
-        logs["proj_active"] = lay.view("info", info, "projections")[:, 0].astype(np.int64)
-        logs["p_meas"] = meas[:, :NR]
-        logs["n_visible"] = meas[:, NR].astype(np.int64)
-        logs["limit_hits"] = meas[:, NR + 1].astype(np.int64)
+        logs.update(measured_rows(self.ideal.lay, info, meas))
         return logs
 
     def step(self, state: LawSampledState, dt: float, method: str = "rk4"

@@ -14,9 +14,22 @@ from .c_backend import STATE_ORDER, CClosedLoop
 from .sampled import SampledState, initial_aux
 from .sampling import SamplingPlan, SensingLayout, plan_arrays
 
-__all__ = ["CSampledLoop"]
+__all__ = ["CSampledLoop", "measured_rows"]
 
 ERR_GAMMA_UPDATE = 7   # <prefix>_ERR_GAMMA_UPDATE of the sensing header
+
+
+def measured_rows(lay: Any, info: NDArray[Any], meas: NDArray[Any]) -> dict[str, NDArray[Any]]:
+    """The rows both C camera-rate loops log alike: the info block's outputs (``lay``: its
+    layout) and the MEAS_ rows (p_meas, visible features, new limit hits)."""
+    NR = meas.shape[1] - 2
+    logs = {name: lay.view("info", info, name) for name in ("u", "p", "z", "p_hat", "z_hat")}
+    logs["scale"] = lay.view("info", info, "scale")[:, 0]
+    logs["proj_active"] = lay.view("info", info, "projections")[:, 0].astype(np.int64)
+    logs["p_meas"] = meas[:, :NR]
+    logs["n_visible"] = meas[:, NR].astype(np.int64)
+    logs["limit_hits"] = meas[:, NR + 1].astype(np.int64)
+    return logs
 
 
 class CSampledLoop:
@@ -72,13 +85,7 @@ class CSampledLoop:
         kern._check("sensing_run", status)
         logs = {name: lay.view("small", small, name) for name in ("q", "theta_hat")}
         logs["v_theta"] = lay.view("small", small, "s")[:, 0]
-        for name in ("u", "p", "z", "p_hat", "z_hat"):
-            logs[name] = lay.view("info", info, name)
-        logs["scale"] = lay.view("info", info, "scale")[:, 0]
-        logs["proj_active"] = lay.view("info", info, "projections")[:, 0].astype(np.int64)
-        logs["p_meas"] = meas[:, :NR]
-        logs["n_visible"] = meas[:, NR].astype(np.int64)
-        logs["limit_hits"] = meas[:, NR + 1].astype(np.int64)
+        logs.update(measured_rows(lay, info, meas))
         end = kern._state(x)
         return SampledState(end.x, end.n_params, aux), logs
 
