@@ -173,6 +173,8 @@ class PythonSampledLoop(HeldLoopDriver[SampledState]):
             u = np.asarray(be.control(R, xr, J, p_use, self.p_d, th, self.k), float)
         else:
             L = np.asarray(be.interaction(R, xr, J, p_use, self.theta_used), float)[rows]
+            if not np.all(np.isfinite(L)):     # before LAPACK, which would print, then fail
+                raise np.linalg.LinAlgError("image Jacobian not finite (least squares failed)")
             u = -self.k * np.linalg.lstsq(L, (p_use - self.p_d)[rows], rcond=None)[0]
         umax = float(np.max(np.abs(u)))
         scale = self.u_max / umax if self.u_max > 0 and umax > self.u_max else 1.0

@@ -53,6 +53,8 @@ class IbvsLoop:
         p, z = be.pixels(*self.truth, R_r, x_r)
         e = p - self.p_d
         L = be.interaction(R_r, x_r, J, p, self.theta)
+        if not (np.all(np.isfinite(L)) and np.all(np.isfinite(e))):
+            raise LoopFailure(_LSQ_FAILED)      # LAPACK would print to stdout, then fail
         try:
             u = -self.gain * np.linalg.lstsq(L, e, rcond=None)[0]
         except np.linalg.LinAlgError:

@@ -72,7 +72,7 @@ import numpy as np
 from vsgen.runtime.sim.row_checks import Rows, check_rows
 
 __all__ = ["Thresholds", "HealthMonitor", "final_status", "STATUSES", "SUCCESS", "STOPPING",
-           "STABILITY_LIMIT", "CONVERGED_PX", "OK_PX"]
+           "STABILITY_LIMIT", "CONVERGED_PX", "OK_PX", "singular_values"]
 
 STATUSES = ("converged", "ok", "stalled", "retreated", "diverged", "fov_exit", "depth_lost",
             "features_lost", "not_converged", "interrupted")
@@ -119,6 +119,14 @@ def final_status(rms_final: float, stop: str | None, stalled: bool,
     if retreated:
         return "retreated"
     return "stalled" if stalled else "not_converged"
+
+
+def singular_values(M: np.ndarray) -> np.ndarray:
+    """The singular values of M (a matrix or a stack); LinAlgError if M is not finite, raised
+    before LAPACK sees it (LAPACK prints to stdout on a non-finite input, then fails)."""
+    if not np.all(np.isfinite(M)):
+        raise np.linalg.LinAlgError("a non-finite matrix")
+    return np.linalg.svd(M, compute_uv=False)
 
 
 class HealthMonitor:
@@ -280,9 +288,9 @@ class HealthMonitor:
         sJ = sPi = None
         try:
             if J_r is not None:
-                sJ = np.linalg.svd(J_r, compute_uv=False)
+                sJ = singular_values(J_r)
             if Pi is not None:
-                sPi = np.linalg.svd(Pi, compute_uv=False)
+                sPi = singular_values(Pi)
         except np.linalg.LinAlgError:
             self.periodic_values(t, sJ, None, what, z)
             raise

@@ -50,7 +50,14 @@ from vsgen.runtime.sim.features import check_rank, collinear_triples
 from vsgen.runtime.sim.gains import auto_alpha, group_gamma0, lam_max_sym, saturate  # noqa: F401  (public here too)
 from vsgen.runtime.sim.interrupts import sigint_held
 from vsgen.runtime.sim.metrics import rms_per_point
-from vsgen.runtime.sim.monitors import STABILITY_LIMIT, SUCCESS, HealthMonitor, Thresholds, final_status
+from vsgen.runtime.sim.monitors import (
+    STABILITY_LIMIT,
+    SUCCESS,
+    HealthMonitor,
+    Thresholds,
+    final_status,
+    singular_values,
+)
 from vsgen.runtime.sim.result import SimResult
 from vsgen.runtime.sim.row_checks import Rows
 from vsgen.runtime.sim.start import BACKENDS, load_backend_for, plant_start
@@ -307,8 +314,8 @@ class Simulation:
             Ms.append(M)
         t = rows["t"]
         try:
-            sJ = np.linalg.svd(np.array(Js), compute_uv=False)
-            sM = np.linalg.svd(np.array(Ms), compute_uv=False)
+            sJ = singular_values(np.array(Js))
+            sM = singular_values(np.array(Ms))
         except np.linalg.LinAlgError:     # a non-finite matrix: row by row, as far as possible
             for j, J, M in zip(at, Js, Ms, strict=True):
                 try:

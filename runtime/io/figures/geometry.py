@@ -181,8 +181,11 @@ def camera_path_figure(d: Mapping[str, Any], info: Mapping[str, Any],
 def _conds(Ms: list[np.ndarray]) -> np.ndarray:
     """σ_max/σ_min of each matrix (inf where σ_min is 0 or a value is not finite), the
     singular values in one call."""
-    with np.errstate(all="ignore"):
-        s = np.linalg.svd(np.asarray(Ms, float), compute_uv=False)
+    A = np.asarray(Ms, float)
+    finite = np.isfinite(A).all(axis=(1, 2))
+    s = np.full((A.shape[0], min(A.shape[1:])), np.nan)
+    if finite.any():           # LAPACK prints to stdout on a non-finite input: only finite ones
+        s[finite] = np.linalg.svd(A[finite], compute_uv=False)
     ok = (s[:, -1] > 0) & np.isfinite(s).all(axis=1)
     return np.where(ok, s[:, 0] / np.where(ok, s[:, -1], 1.0), np.inf)
 
