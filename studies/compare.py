@@ -253,6 +253,8 @@ def compare_main(argv: list[str]) -> int:
                              not args.no_progress and sys.stderr.isatty(), args.timeout,
                              command="vsgen compare " + shlex.join(argv))
     except (SweepError, ScenarioError) as e:
+        if type(e) is SweepError:        # raised by the shared sweep executor: say compare
+            e = CompareError(e.field, e.detail)
         print(f"vsgen compare: {e}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, _Terminated) as e:

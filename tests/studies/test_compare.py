@@ -88,6 +88,15 @@ def test_an_out_folder_of_another_campaign_is_refused_before_any_run(tmp_path, c
     assert "allowed:" in capsys.readouterr().err and not (tmp_path / "x").exists()
 
 
+@pytest.mark.integration      # Dask, and a 5 s connection timeout
+def test_an_unreachable_scheduler_is_a_compare_error_naming_the_option(tmp_path, capsys):
+    rc = compare_main(["S1", "--laws", "adaptive,ibvs_wrong", "--runs", "1", "--T", "0.01",
+                       "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "compare '--scheduler'" in err and "sweep '" not in err
+    assert not (tmp_path / "x" / "results.jsonl").exists()          # no run was started
+
+
 # ---------------------------------------------------------------- numbers and words from records
 def _rec(law, draw, status="converged", rms=0.05, t1=1.0, t01=3.0):
     return {"case": "S1", "law": law, "draw": draw, "status": status, "rms_T": rms, "t_1px": t1,
