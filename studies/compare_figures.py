@@ -44,7 +44,7 @@ def _success_panel(ax: Any, laws: list[str], per: Mapping[str, Any],
     err = [np.maximum(rate - lo, 0), np.maximum(hi - rate, 0)]
     ax.bar(x, rate, yerr=err, capsize=4, color=[color[law] for law in laws], alpha=0.7)
     effort = [per[law]["max_abs_u"]["median"] for law in laws]
-    ax.set_xticks(x, [law if u is None else f"{law}\nmax|u| {u:.2g}"
+    ax.set_xticks(x, [law if u is None else f"{law}\nmax|u| {u:.2g} rad/s"
                       for law, u in zip(laws, effort, strict=True)], rotation=30, ha="right")
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success rate (95 % Wilson)")
