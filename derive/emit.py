@@ -59,19 +59,20 @@ def _c_preamble(text: str) -> str:
     return f"/* {PREAMBLE} */\n" + text
 
 
-def _codegen(functions: list[ca.Function], name: str, folder: Path) -> None:
-    """CasADi C code for ``functions`` into folder/name.c and name.h."""
-    cg = ca.CodeGenerator(name + ".c", {"with_header": True, "casadi_real": "double",
-                                        "casadi_int": "long long int", "verbose": False,
-                                        "indent": 2})
-    for f in functions:
-        cg.add(f)
+def _codegen(groups: dict[str, list[ca.Function]], header: str, folder: Path) -> None:
+    """CasADi C code: each group into folder/<name>.c (one translation unit each, so that they
+    compile in parallel), and one header, folder/<header>.h, declaring every function."""
+    every = [f for functions in groups.values() for f in functions]
     tmp = Path(tempfile.mkdtemp())
     try:
-        cg.generate(str(tmp) + os.sep)
-        for ext in (".c", ".h"):
-            text = (tmp / (name + ext)).read_text()
-            (folder / (name + ext)).write_text(_c_preamble(text))
+        for name, functions, ext in [(n, fs, ".c") for n, fs in groups.items()] + [(header, every, ".h")]:
+            cg = ca.CodeGenerator(name + ".c", {"with_header": True, "casadi_real": "double",
+                                                "casadi_int": "long long int", "verbose": False,
+                                                "indent": 2})
+            for f in functions:
+                cg.add(f)
+            cg.generate(str(tmp) + os.sep)
+            (folder / (name + ext)).write_text(_c_preamble((tmp / (name + ext)).read_text()))
     finally:
         shutil.rmtree(tmp)
 
@@ -129,7 +130,10 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         fns[name].save(str(folder / f"{name}.casadi"))
     c_fns = [_renamed(fns[n], f"{prefix}_{n}") for n in PUBLIC]
     c_fns += [_renamed(robot_fns[n], f"{prefix}_{n}") for n in ("fkine", "jacob0")]
-    _codegen(c_fns, f"{prefix}_functions", folder)
+    in_loop = {f"{prefix}_{n}" for n in LOOP_FUNCTIONS}
+    _codegen({f"{prefix}_functions": [f for f in c_fns if f.name() in in_loop],
+              f"{prefix}_functions_api": [f for f in c_fns if f.name() not in in_loop]},
+             f"{prefix}_functions", folder)
     subs, blk = _kernel_subs(m, fns["core"], c_fns, prefix, blocks, n_joints)
     _write_template("kernel", subs, folder / prefix)
     sens_blk = sensing_layout.resolve({"N": m.n_points, "NR": 2 * m.n_points, "NJ": n_joints})
@@ -147,7 +151,7 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
         "sizes": {"p": m.p, "r1": len(par.theta1[0]), "r2": len(par.theta2[0]), "N": m.n_points},
         "c_prefix": prefix,
         "numpy_module": "numpy_functions.py",
-        "c_sources": [f"{prefix}_{s}.c" for s in C_PARTS],
+        "c_sources": [f"{prefix}_{s}.c" for s in C_SOURCES],
         "c_headers": [f"{prefix}_{s}.h" for s in C_PARTS],
         "functions": {name: dict(_signature(fns[name]), file=f"{name}.casadi") for name in PUBLIC},
         "kernel": _kernel_entry(subs, blk, prefix),
@@ -161,9 +165,13 @@ def write_configuration(m: Model, out: Path, robot_fns: dict[str, ca.Function],
     }
 
 
-# the C files of a configuration: CasADi's functions, the paper's kernel, its camera-rate
-# loop, the laws beyond the paper's and their camera-rate loop
+# the C files of a configuration: CasADi's functions (one header; two sources, which compile
+# in parallel: the paper's kernel's, LOOP_FUNCTIONS, and the others, which the laws' loops and
+# the runtime's API call), the paper's kernel, its camera-rate loop, the laws beyond the
+# paper's and their camera-rate loop
 C_PARTS = ("functions", "kernel", "sensing", "laws", "law_sensing")
+C_SOURCES = ("functions", "functions_api") + C_PARTS[1:]
+LOOP_FUNCTIONS = ("core", "fkine", "jacob0", "pixels")
 
 
 def _fragment(name: str, subs: dict[str, Any]) -> str:

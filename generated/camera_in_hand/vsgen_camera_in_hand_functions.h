@@ -18,24 +18,6 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int vsgen_camera_in_hand_theta(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int vsgen_camera_in_hand_theta_checkout(void);
-void vsgen_camera_in_hand_theta_release(int mem);
-void vsgen_camera_in_hand_theta_incref(void);
-void vsgen_camera_in_hand_theta_decref(void);
-casadi_int vsgen_camera_in_hand_theta_n_in(void);
-casadi_int vsgen_camera_in_hand_theta_n_out(void);
-casadi_real vsgen_camera_in_hand_theta_default_in(casadi_int i);
-const char* vsgen_camera_in_hand_theta_name_in(casadi_int i);
-const char* vsgen_camera_in_hand_theta_name_out(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_theta_sparsity_in(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_theta_sparsity_out(casadi_int i);
-int vsgen_camera_in_hand_theta_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int vsgen_camera_in_hand_theta_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vsgen_camera_in_hand_theta_SZ_ARG 4
-#define vsgen_camera_in_hand_theta_SZ_RES 1
-#define vsgen_camera_in_hand_theta_SZ_IW 0
-#define vsgen_camera_in_hand_theta_SZ_W 0
 int vsgen_camera_in_hand_pixels(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vsgen_camera_in_hand_pixels_checkout(void);
 void vsgen_camera_in_hand_pixels_release(int mem);
@@ -54,6 +36,78 @@ int vsgen_camera_in_hand_pixels_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 #define vsgen_camera_in_hand_pixels_SZ_RES 2
 #define vsgen_camera_in_hand_pixels_SZ_IW 0
 #define vsgen_camera_in_hand_pixels_SZ_W 0
+int vsgen_camera_in_hand_core(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vsgen_camera_in_hand_core_checkout(void);
+void vsgen_camera_in_hand_core_release(int mem);
+void vsgen_camera_in_hand_core_incref(void);
+void vsgen_camera_in_hand_core_decref(void);
+casadi_int vsgen_camera_in_hand_core_n_in(void);
+casadi_int vsgen_camera_in_hand_core_n_out(void);
+casadi_real vsgen_camera_in_hand_core_default_in(casadi_int i);
+const char* vsgen_camera_in_hand_core_name_in(casadi_int i);
+const char* vsgen_camera_in_hand_core_name_out(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_core_sparsity_in(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_core_sparsity_out(casadi_int i);
+int vsgen_camera_in_hand_core_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vsgen_camera_in_hand_core_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vsgen_camera_in_hand_core_SZ_ARG 7
+#define vsgen_camera_in_hand_core_SZ_RES 6
+#define vsgen_camera_in_hand_core_SZ_IW 0
+#define vsgen_camera_in_hand_core_SZ_W 0
+int vsgen_camera_in_hand_fkine(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vsgen_camera_in_hand_fkine_checkout(void);
+void vsgen_camera_in_hand_fkine_release(int mem);
+void vsgen_camera_in_hand_fkine_incref(void);
+void vsgen_camera_in_hand_fkine_decref(void);
+casadi_int vsgen_camera_in_hand_fkine_n_in(void);
+casadi_int vsgen_camera_in_hand_fkine_n_out(void);
+casadi_real vsgen_camera_in_hand_fkine_default_in(casadi_int i);
+const char* vsgen_camera_in_hand_fkine_name_in(casadi_int i);
+const char* vsgen_camera_in_hand_fkine_name_out(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_fkine_sparsity_in(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_fkine_sparsity_out(casadi_int i);
+int vsgen_camera_in_hand_fkine_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vsgen_camera_in_hand_fkine_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vsgen_camera_in_hand_fkine_SZ_ARG 4
+#define vsgen_camera_in_hand_fkine_SZ_RES 2
+#define vsgen_camera_in_hand_fkine_SZ_IW 0
+#define vsgen_camera_in_hand_fkine_SZ_W 0
+int vsgen_camera_in_hand_jacob0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vsgen_camera_in_hand_jacob0_checkout(void);
+void vsgen_camera_in_hand_jacob0_release(int mem);
+void vsgen_camera_in_hand_jacob0_incref(void);
+void vsgen_camera_in_hand_jacob0_decref(void);
+casadi_int vsgen_camera_in_hand_jacob0_n_in(void);
+casadi_int vsgen_camera_in_hand_jacob0_n_out(void);
+casadi_real vsgen_camera_in_hand_jacob0_default_in(casadi_int i);
+const char* vsgen_camera_in_hand_jacob0_name_in(casadi_int i);
+const char* vsgen_camera_in_hand_jacob0_name_out(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_jacob0_sparsity_in(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_jacob0_sparsity_out(casadi_int i);
+int vsgen_camera_in_hand_jacob0_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vsgen_camera_in_hand_jacob0_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vsgen_camera_in_hand_jacob0_SZ_ARG 4
+#define vsgen_camera_in_hand_jacob0_SZ_RES 1
+#define vsgen_camera_in_hand_jacob0_SZ_IW 0
+#define vsgen_camera_in_hand_jacob0_SZ_W 0
+int vsgen_camera_in_hand_theta(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vsgen_camera_in_hand_theta_checkout(void);
+void vsgen_camera_in_hand_theta_release(int mem);
+void vsgen_camera_in_hand_theta_incref(void);
+void vsgen_camera_in_hand_theta_decref(void);
+casadi_int vsgen_camera_in_hand_theta_n_in(void);
+casadi_int vsgen_camera_in_hand_theta_n_out(void);
+casadi_real vsgen_camera_in_hand_theta_default_in(casadi_int i);
+const char* vsgen_camera_in_hand_theta_name_in(casadi_int i);
+const char* vsgen_camera_in_hand_theta_name_out(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_theta_sparsity_in(casadi_int i);
+const casadi_int* vsgen_camera_in_hand_theta_sparsity_out(casadi_int i);
+int vsgen_camera_in_hand_theta_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vsgen_camera_in_hand_theta_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vsgen_camera_in_hand_theta_SZ_ARG 4
+#define vsgen_camera_in_hand_theta_SZ_RES 1
+#define vsgen_camera_in_hand_theta_SZ_IW 0
+#define vsgen_camera_in_hand_theta_SZ_W 0
 int vsgen_camera_in_hand_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vsgen_camera_in_hand_predict_checkout(void);
 void vsgen_camera_in_hand_predict_release(int mem);
@@ -162,60 +216,6 @@ int vsgen_camera_in_hand_depth_regressor_work_bytes(casadi_int *sz_arg, casadi_i
 #define vsgen_camera_in_hand_depth_regressor_SZ_RES 1
 #define vsgen_camera_in_hand_depth_regressor_SZ_IW 0
 #define vsgen_camera_in_hand_depth_regressor_SZ_W 0
-int vsgen_camera_in_hand_core(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int vsgen_camera_in_hand_core_checkout(void);
-void vsgen_camera_in_hand_core_release(int mem);
-void vsgen_camera_in_hand_core_incref(void);
-void vsgen_camera_in_hand_core_decref(void);
-casadi_int vsgen_camera_in_hand_core_n_in(void);
-casadi_int vsgen_camera_in_hand_core_n_out(void);
-casadi_real vsgen_camera_in_hand_core_default_in(casadi_int i);
-const char* vsgen_camera_in_hand_core_name_in(casadi_int i);
-const char* vsgen_camera_in_hand_core_name_out(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_core_sparsity_in(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_core_sparsity_out(casadi_int i);
-int vsgen_camera_in_hand_core_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int vsgen_camera_in_hand_core_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vsgen_camera_in_hand_core_SZ_ARG 7
-#define vsgen_camera_in_hand_core_SZ_RES 6
-#define vsgen_camera_in_hand_core_SZ_IW 0
-#define vsgen_camera_in_hand_core_SZ_W 0
-int vsgen_camera_in_hand_fkine(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int vsgen_camera_in_hand_fkine_checkout(void);
-void vsgen_camera_in_hand_fkine_release(int mem);
-void vsgen_camera_in_hand_fkine_incref(void);
-void vsgen_camera_in_hand_fkine_decref(void);
-casadi_int vsgen_camera_in_hand_fkine_n_in(void);
-casadi_int vsgen_camera_in_hand_fkine_n_out(void);
-casadi_real vsgen_camera_in_hand_fkine_default_in(casadi_int i);
-const char* vsgen_camera_in_hand_fkine_name_in(casadi_int i);
-const char* vsgen_camera_in_hand_fkine_name_out(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_fkine_sparsity_in(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_fkine_sparsity_out(casadi_int i);
-int vsgen_camera_in_hand_fkine_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int vsgen_camera_in_hand_fkine_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vsgen_camera_in_hand_fkine_SZ_ARG 4
-#define vsgen_camera_in_hand_fkine_SZ_RES 2
-#define vsgen_camera_in_hand_fkine_SZ_IW 0
-#define vsgen_camera_in_hand_fkine_SZ_W 0
-int vsgen_camera_in_hand_jacob0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int vsgen_camera_in_hand_jacob0_checkout(void);
-void vsgen_camera_in_hand_jacob0_release(int mem);
-void vsgen_camera_in_hand_jacob0_incref(void);
-void vsgen_camera_in_hand_jacob0_decref(void);
-casadi_int vsgen_camera_in_hand_jacob0_n_in(void);
-casadi_int vsgen_camera_in_hand_jacob0_n_out(void);
-casadi_real vsgen_camera_in_hand_jacob0_default_in(casadi_int i);
-const char* vsgen_camera_in_hand_jacob0_name_in(casadi_int i);
-const char* vsgen_camera_in_hand_jacob0_name_out(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_jacob0_sparsity_in(casadi_int i);
-const casadi_int* vsgen_camera_in_hand_jacob0_sparsity_out(casadi_int i);
-int vsgen_camera_in_hand_jacob0_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int vsgen_camera_in_hand_jacob0_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vsgen_camera_in_hand_jacob0_SZ_ARG 4
-#define vsgen_camera_in_hand_jacob0_SZ_RES 1
-#define vsgen_camera_in_hand_jacob0_SZ_IW 0
-#define vsgen_camera_in_hand_jacob0_SZ_W 0
 void vsgen_camera_in_hand_functions_casadi_version(int* major, int* minor, int* patch);
 int vsgen_camera_in_hand_functions_casadi_int_size(void);
 int vsgen_camera_in_hand_functions_casadi_real_size(void);

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ from vsgen.errors import BackendError
 
 CFLAGS = ["-std=c99", "-O3", "-march=native", "-fPIC", "-shared", "-Wall", "-Wextra", "-Wpedantic",
           "-Wno-unused-parameter"]
+LINK_ONLY = ("-shared",)            # flags of the link, not of the objects' compilation
 
 
 @dataclass(frozen=True)
@@ -128,16 +130,42 @@ def _source_key(sources: list[Path], include: Path, flags: list[str]) -> str:
     return h.hexdigest()[:16]
 
 
+def _usable_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(cmd, capture_output=True, text=True)
+
+
 def _compile(cc: str, flags: list[str], include: Path, sources: list[Path], target: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    cmd = [cc, *flags, f"-I{include}", *map(str, sources), "-o", tmp, "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        os.unlink(tmp)
-        raise BackendError(f"compiling {target.name} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
-    _write_atomic(_sidecar(target), (file_sha256(Path(tmp)) + "\n").encode())
-    os.replace(tmp, target)
+    """Every source to an object, in parallel (a job per usable core, the largest first), then
+    one link; objects and the library are written beside ``target`` and removed or renamed."""
+    build = Path(tempfile.mkdtemp(prefix=target.name + ".", suffix=".build", dir=target.parent))
+    try:
+        objs = [build / f"{i}_{src.stem}.o" for i, src in enumerate(sources)]
+        cmds = [[cc, *[f for f in flags if f not in LINK_ONLY], f"-I{include}", "-c", str(src),
+                 "-o", str(obj)] for src, obj in zip(sources, objs, strict=True)]
+        order = sorted(range(len(cmds)), key=lambda i: -sources[i].stat().st_size)
+        with ThreadPoolExecutor(max_workers=min(_usable_cores(), len(cmds))) as pool:
+            done = dict(zip(order, pool.map(_run, [cmds[i] for i in order]), strict=True))
+        for i, src in enumerate(sources):
+            if done[i].returncode != 0:
+                raise BackendError(f"compiling {src.name} for {target.name} failed "
+                                   f"({' '.join(cmds[i])}):\n{done[i].stderr[-4000:]}")
+        tmp = build / target.name
+        link = [cc, *flags, *map(str, objs), "-o", str(tmp), "-lm"]
+        proc = _run(link)
+        if proc.returncode != 0:
+            raise BackendError(f"linking {target.name} failed ({' '.join(link)}):\n"
+                               f"{proc.stderr[-4000:]}")
+        _write_atomic(_sidecar(target), (file_sha256(tmp) + "\n").encode())
+        os.replace(tmp, target)
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
 
 
 def build(sources: list[Path], include: Path, name: str, flags: list[str] | None = None) -> Library:

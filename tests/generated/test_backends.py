@@ -481,12 +481,13 @@ def test_compiler_failure_reports_compiler_output(monkeypatch, tmp_path, tree_co
 @pytest.mark.integration
 def test_cache_is_reused_and_keyed_by_content(monkeypatch, session_cache, tree_copy):
     monkeypatch.setenv("VSGEN_CACHE", str(session_cache))
-    compiles: list[list[str]] = []
+    compiles: list[list[str]] = []          # the links: one per library built
+    objects: list[str] = []                 # the sources compiled to objects
     real_run = subprocess.run
 
     def spy(cmd, *a, **kw):
         if "-o" in cmd:
-            compiles.append(list(cmd))
+            (objects.append(cmd[cmd.index("-c") + 1]) if "-c" in cmd else compiles.append(list(cmd)))
         return real_run(cmd, *a, **kw)
     monkeypatch.setattr(compile_mod.subprocess, "run", spy)
 
@@ -494,6 +495,8 @@ def test_cache_is_reused_and_keyed_by_content(monkeypatch, session_cache, tree_c
     path = first.library_path
     assert path.parent == session_cache and path.exists()
     assert len(compiles) == 1
+    sources = load_manifest().config("fixed_camera")["c_sources"]
+    assert sorted(Path(o).name for o in objects) == sorted(sources), "each source compiled once"
     stat = path.stat()
     second = CBackend(load_manifest(), "fixed_camera", flags=FAST_FLAGS)
     assert second.library_path == path
