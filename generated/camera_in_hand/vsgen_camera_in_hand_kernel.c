@@ -131,6 +131,14 @@ static void scatter_small(double* x, const double* xs) {
 #endif
 
 #ifdef KERNEL_AVX2
+#if defined(__GNUC__)
+/* keeps v in a register: without it gcc folds the load of a row of Y into each of the TJ
+ * multiply-adds that use it (TJ loads instead of one), which costs a third of the tile's rate
+ * on Zen 3; the operations and their order do not change */
+#define IN_REGISTER(v) __asm__("" : "+x"(v))
+#else
+#define IN_REGISTER(v) ((void)0)
+#endif
 /* the 4 x 4 block of (x0..x3)' (x_j lane i at row i, column j) stored at o, rows of stride P */
 static void store_transposed(double* o, __m256d x0, __m256d x1, __m256d x2, __m256d x3) {
   const __m256d t0 = _mm256_unpacklo_pd(x0, x1), t1 = _mm256_unpackhi_pd(x0, x1);
@@ -154,7 +162,9 @@ static void tile(double T[TJ][TI], double* restrict o, double* restrict m,
   int r, j;
   for (j = 0; j < TJ; ++j) s[j][0] = s[j][1] = _mm256_setzero_pd();
   for (r = 0; r < K; ++r) {
-    const __m256d y0 = _mm256_loadu_pd(Y + (long)r * PP), y1 = _mm256_loadu_pd(Y + (long)r * PP + 4);
+    __m256d y0 = _mm256_loadu_pd(Y + (long)r * PP), y1 = _mm256_loadu_pd(Y + (long)r * PP + 4);
+    IN_REGISTER(y0);
+    IN_REGISTER(y1);
     for (j = 0; j < TJ; ++j) {
       a = _mm256_broadcast_sd(A + r * TJ + j);
       s[j][0] = _mm256_fmadd_pd(a, y0, s[j][0]);
