@@ -44,6 +44,11 @@ Figures (configuration camera_in_hand, p = 120, S1 of docs/scenarios.md#s1):
   ``extra.sweep_200_s_profile`` (median and longest run, the runs' share per worker, the rest:
   interpreter and cluster start, tables).
 
+* ``ab_c_step_us``, ``ab_c_sim_step_us`` against ``ab_c_step_other_us``,
+  ``ab_c_sim_step_other_us`` (section ``kernel_ab``, only with ``--kernel-against FILE``): the
+  generated kernel and another kernel source timed interleaved (:mod:`vsgen.studies.bench_ab`),
+  ratios ``ab_c_step_over_other``, ``ab_c_sim_step_over_other``.
+
 Sections are the functions of :data:`SECTION_RUNNERS` (or a ``Bench`` method of the section's
 name), run in the order of :data:`SECTIONS`; each records figures with ``Bench.record``,
 ``Bench.ratio`` and ``Bench.extra`` and reads them back with ``Bench.median``.
@@ -65,14 +70,14 @@ from typing import Any
 
 import numpy as np
 
-from vsgen.studies import bench_sections, bench_step
+from vsgen.studies import bench_ab, bench_sections, bench_step
 from vsgen.studies.bench_util import _log, _unit, machine, spread
 
 __all__ = ["SECTIONS", "DEFAULT_SECTIONS", "TARGETS", "Bench", "run", "table", "bench_main",
            "spread"]
 
-SECTIONS = ("derive", "compile", "step", "sim", "cli", "sweep", "sweep_200")
-OPTIONAL = ("sweep_200",)          # long: only when asked for (--only, --all)
+SECTIONS = ("derive", "compile", "step", "sim", "cli", "sweep", "sweep_200", "kernel_ab")
+OPTIONAL = ("sweep_200", "kernel_ab")   # long, or needing an option: only when asked for
 DEFAULT_SECTIONS = tuple(s for s in SECTIONS if s not in OPTIONAL)
 CONFIG = "camera_in_hand"
 SCENARIO = "S1"
@@ -106,6 +111,7 @@ class Bench:
         self.extra: dict[str, Any] = {}
         self.notes: list[str] = []
         self.o2_library: Path | None = None
+        self.kernel_against: Path | None = None       # the kernel_ab section's other kernel
 
     # -- bookkeeping ----------------------------------------------------------------------
     def record(self, key: str, samples: list[float], note: str = "") -> None:
@@ -139,7 +145,7 @@ class Bench:
 SECTION_RUNNERS: dict[str, Callable[[Bench], None]] = {
     "derive": bench_sections.derive, "compile": bench_sections.compile_, "step": bench_step.step,
     "sim": bench_sections.sim, "cli": bench_sections.cli, "sweep": bench_sections.sweep,
-    "sweep_200": bench_sections.sweep_200,
+    "sweep_200": bench_sections.sweep_200, "kernel_ab": bench_ab.kernel_ab,
 }
 
 
@@ -216,8 +222,10 @@ def _run_sections(b: Bench, only: list[str]) -> None:
             _log(f"section {section} failed: {exc}")
 
 
-def run(quick: bool = False, repeat: int | None = None, only: list[str] | None = None) -> dict:
-    """Run the chosen sections (default :data:`DEFAULT_SECTIONS`); one JSON-serialisable dict."""
+def run(quick: bool = False, repeat: int | None = None, only: list[str] | None = None,
+        kernel_against: Path | None = None) -> dict:
+    """Run the chosen sections (default :data:`DEFAULT_SECTIONS`); one JSON-serialisable dict.
+    ``kernel_against``: the other kernel source of the ``kernel_ab`` section."""
     only = list(only or DEFAULT_SECTIONS)
     from vsgen.runtime.backends.compile import compiler
     try:
@@ -227,6 +235,7 @@ def run(quick: bool = False, repeat: int | None = None, only: list[str] | None =
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="vsgen-bench-") as tmp:
         b = Bench(quick, repeat, only, Path(tmp))
+        b.kernel_against = kernel_against
         info = machine(cc)
         _run_sections(b, only)
     with contextlib.suppress(OSError, AttributeError):
@@ -270,7 +279,12 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"comma-separated sections among {', '.join(SECTIONS)} (default: "
                          f"{', '.join(DEFAULT_SECTIONS)})")
     ap.add_argument("--all", action="store_true",
-                    help=f"every section, also the long {', '.join(OPTIONAL)}")
+                    help="every section, also the long sweep_200 (kernel_ab only with "
+                         "--kernel-against)")
+    ap.add_argument("--kernel-against", type=Path, metavar="FILE",
+                    help="also time the generated kernel against this kernel source "
+                         "(a vsgen_<cfg>_kernel.c of the same layout), interleaved: section "
+                         "kernel_ab")
     return ap
 
 
@@ -286,15 +300,25 @@ def bench_main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     if args.all and args.only:
         ap.error("--all and --only exclude each other")
-    only = list(SECTIONS) if args.all else \
+    only = [s for s in SECTIONS if s != "kernel_ab"] if args.all else \
         [s.strip() for s in (args.only or ",".join(DEFAULT_SECTIONS)).split(",") if s.strip()]
     bad = [s for s in only if s not in SECTIONS]
     if bad or not only:
         ap.error(f"--only: unknown section(s) {', '.join(bad) or '(none given)'}; "
                  f"allowed: {', '.join(SECTIONS)}")
+    if args.kernel_against is not None:
+        problem = bench_ab.check_kernel_file(args.kernel_against)
+        if problem:
+            ap.error(f"--kernel-against: {problem}")
+        if args.only is None and not args.all:
+            only = ["kernel_ab"]
+        elif "kernel_ab" not in only:
+            only.append("kernel_ab")
+    elif "kernel_ab" in only:
+        ap.error("--only kernel_ab needs --kernel-against FILE (the other kernel source)")
     if args.repeat is not None and args.repeat < 1:
         ap.error("--repeat must be >= 1")
-    result = _finite(run(args.quick, args.repeat, only))
+    result = _finite(run(args.quick, args.repeat, only, args.kernel_against))
     text = table(result)
     if args.json:
         print(text, file=sys.stderr)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import ctypes as ct
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -16,7 +17,7 @@ from vsgen.studies.bench_util import PySampler, _log, interleaved
 if TYPE_CHECKING:
     from vsgen.studies.bench import Bench
 
-__all__ = ["step", "s1_state", "rel"]
+__all__ = ["step", "s1_state", "rel", "write_inputs"]
 
 DP = ct.POINTER(ct.c_double)
 LP = ct.POINTER(ct.c_longlong)
@@ -66,14 +67,19 @@ def _flat(st: dict[str, Any]) -> dict[str, np.ndarray]:
             for n in ("R", "x", "J", "p", "p_d", "th", "G")}
 
 
+def write_inputs(st: dict[str, Any], path: Path) -> Path:
+    """The timing program's input file for the state ``st`` (:func:`s1_state`)."""
+    f = _flat(st)
+    np.concatenate([f["R"], f["x"], f["J"], f["p"], f["p_d"], f["th"], f["G"],
+                    [st["k"], st["alpha"], st["u_max"]], st["x_state"],
+                    st["params"]]).astype(np.float64).tofile(path)
+    return path
+
+
 def _c_program(b: Bench, be: Any, st: dict[str, Any], samplers: Samplers,
                notes: dict[str, str]) -> dict[str, Any]:
     """The C timing program (one process per sample; linked against the backend's library)."""
-    f = _flat(st)
-    inputs = b.tmp / "step_inputs.bin"
-    np.concatenate([f["R"], f["x"], f["J"], f["p"], f["p_d"], f["th"], f["G"],
-                    [st["k"], st["alpha"], st["u_max"]], st["x_state"],
-                    st["params"]]).astype(np.float64).tofile(inputs)
+    inputs = write_inputs(st, b.tmp / "step_inputs.bin")
     _sources, folder, _ = b._sources()
     scale = 20 if b.quick else 1
     counts = {"step": 10000, "core": 10000, "rhs": 2000, "sim": 1000}

@@ -138,3 +138,31 @@ def test_truncated_kernel_library_rebuilds_for_the_backend(tmp_path):
     assert again.returncode == 0, again.stderr[-2000:]
     assert "corrupt" in again.stderr and str(path) in again.stderr
     assert compile_mod.file_sha256(path) == path.with_name(path.name + ".sha256").read_text().strip()
+
+
+def test_sources_compile_separately_and_link_into_one_library(tmp_path, monkeypatch):
+    """Several sources: one object each (in parallel), one link; the library calls across them."""
+    monkeypatch.setenv("VSGEN_CACHE", str(tmp_path / "cache"))
+    src = _source(tmp_path / "src")
+    caller = src.with_name("caller.c")
+    caller.write_text("double vsgen_cache_probe(double x);\n"
+                      "double vsgen_cache_twice(double x) { return vsgen_cache_probe(x) * 2.0; }\n")
+    lib = compile_mod.build([src, caller], src.parent, "probe2")
+    handle = ct.CDLL(str(lib.path))
+    handle.vsgen_cache_twice.restype = ct.c_double
+    assert handle.vsgen_cache_twice(ct.c_double(3.0)) == 14.0
+    assert sorted(p.name for p in lib.path.parent.iterdir()
+                  if not p.name.endswith((".lock", ".sha256"))) == [lib.path.name]
+
+
+def test_a_failing_source_is_named_and_leaves_no_library_or_objects(tmp_path, monkeypatch):
+    monkeypatch.setenv("VSGEN_CACHE", str(tmp_path / "cache"))
+    src = _source(tmp_path / "src")
+    broken = src.with_name("broken.c")
+    broken.write_text("double vsgen_cache_broken(double x) { return x +; }\n")
+    with pytest.raises(compile_mod.BackendError) as err:
+        compile_mod.build([src, broken], src.parent, "probe3")
+    msg = str(err.value)
+    assert "compiling broken.c" in msg and "error" in msg, msg
+    left = [p.name for p in (tmp_path / "cache").iterdir() if not p.name.endswith(".lock")]
+    assert left == [], f"the failed build left {left}"

@@ -116,3 +116,37 @@ def test_bad_arguments() -> None:
 def test_spread() -> None:
     st = bench.spread([5.0, 1.0, 3.0, 2.0, 4.0])
     assert st == {"median": 3.0, "min": 1.0, "p25": 2.0, "p75": 4.0, "n": 5}
+
+
+def test_kernel_against_refuses_a_missing_or_foreign_file(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, words in ((["--kernel-against", str(tmp_path / "none.c")], "no such file"),
+                        (["--only", "kernel_ab"], "needs --kernel-against")):
+        with pytest.raises(SystemExit) as exc:
+            bench.bench_main(argv)
+        assert exc.value.code == 2 and words in capsys.readouterr().err
+    other = tmp_path / "other.c"
+    other.write_text("int main(void) { return 0; }\n")
+    with pytest.raises(SystemExit):
+        bench.bench_main(["--kernel-against", str(other)])
+    assert "not a generated kernel" in capsys.readouterr().err
+
+
+def test_kernel_against_times_both_kernels_and_refuses_another_layout(tmp_path: Path) -> None:
+    from vsgen.runtime.backends import load_manifest
+    man = load_manifest()
+    kernel = man.root / bench.CONFIG / f"{man.config(bench.CONFIG)['c_prefix']}_kernel.c"
+    same = tmp_path / "same_kernel.c"
+    same.write_text(kernel.read_text() + "\n/* a copy */\n")
+    d = bench.run(quick=True, only=["kernel_ab"], kernel_against=same)
+    for key in ("ab_c_step_us", "ab_c_step_other_us", "ab_c_sim_step_us", "ab_c_sim_step_other_us"):
+        assert _positive_finite(d.get(key)), (key, d["notes"])
+    assert _positive_finite(d["ratios"]["ab_c_sim_step_over_other"])
+    # another layout (the fingerprint the kernel returns) must be refused, not timed
+    prefix = man.config(bench.CONFIG)["c_prefix"]
+    text, fingerprint = kernel.read_text(), f"{{ return {prefix}_LAYOUT_HASH; }}"
+    assert fingerprint in text
+    foreign = tmp_path / "foreign_kernel.c"
+    foreign.write_text(text.replace(fingerprint, '{ return "another layout"; }'))
+    d = bench.run(quick=True, only=["kernel_ab"], kernel_against=foreign)
+    assert "ab_c_step_other_us" not in d and any("layout fingerprint" in n for n in d["notes"]), d["notes"]
