@@ -130,7 +130,8 @@ def _source_key(sources: list[Path], include: Path, flags: list[str]) -> str:
     return h.hexdigest()[:16]
 
 
-def _usable_cores() -> int:
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity mask where the system has one)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:
@@ -150,7 +151,7 @@ def _compile(cc: str, flags: list[str], include: Path, sources: list[Path], targ
         cmds = [[cc, *[f for f in flags if f not in LINK_ONLY], f"-I{include}", "-c", str(src),
                  "-o", str(obj)] for src, obj in zip(sources, objs, strict=True)]
         order = sorted(range(len(cmds)), key=lambda i: -sources[i].stat().st_size)
-        with ThreadPoolExecutor(max_workers=min(_usable_cores(), len(cmds))) as pool:
+        with ThreadPoolExecutor(max_workers=min(usable_cores(), len(cmds))) as pool:
             done = dict(zip(order, pool.map(_run, [cmds[i] for i in order]), strict=True))
         for i, src in enumerate(sources):
             if done[i].returncode != 0:

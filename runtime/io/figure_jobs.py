@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from vsgen.runtime.backends.compile import usable_cores
+
 __all__ = ["Drawer", "preload", "draw", "run_info", "forking", "CHILD_FIGURES"]
 
 # the second drawing process's share: about half of the drawing time of an S1 run
@@ -69,17 +71,10 @@ def preload() -> threading.Thread:
     return th
 
 
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
 def forking() -> bool:
     """Whether the figures are drawn by forked processes: Linux (fork without exec is safe
     there), two usable cores, and ``VSGEN_FIGURE_PROCESS`` not ``0``; else in the command."""
-    return (sys.platform.startswith("linux") and hasattr(os, "fork") and _usable_cores() >= 2
+    return (sys.platform.startswith("linux") and hasattr(os, "fork") and usable_cores() >= 2
             and os.environ.get("VSGEN_FIGURE_PROCESS", "1").strip() != "0")
 
 

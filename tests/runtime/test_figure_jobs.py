@@ -163,12 +163,12 @@ def _assert_drawn_in_the_command(tmp_path, monkeypatch) -> None:
 
 
 def test_one_core_draws_every_figure_here(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(figure_jobs, "_usable_cores", lambda: 1)
+    monkeypatch.setattr(figure_jobs, "usable_cores", lambda: 1)
     _assert_drawn_in_the_command(tmp_path, monkeypatch)
 
 
 def test_the_figure_process_is_linux_only_and_can_be_turned_off(monkeypatch) -> None:
-    monkeypatch.setattr(figure_jobs, "_usable_cores", lambda: 2)
+    monkeypatch.setattr(figure_jobs, "usable_cores", lambda: 2)
     monkeypatch.setattr(figure_jobs.sys, "platform", "linux")
     monkeypatch.delenv("VSGEN_FIGURE_PROCESS", raising=False)
     assert figure_jobs.forking()
