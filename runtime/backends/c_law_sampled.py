@@ -76,8 +76,9 @@ class CLawSampledLoop:
         x = np.array(state.x, dtype=float)
         aux, q_hist = state.aux.copy(), np.ascontiguousarray(state.q_hist, dtype=float).copy()
         n_small = self.ideal.n_small
-        small, info = np.empty((k, n_small)), np.empty((k, self.ideal.n_info))
-        meas = np.empty((k, NR + 2))
+        # NaN until written: rows after a failed step are never read (and say so if they were)
+        small, info = np.full((k, n_small), math.nan), np.full((k, self.ideal.n_info), math.nan)
+        meas = np.full((k, NR + 2), math.nan)
         lo, hi, qd = (_ptr(v) for v in a["limits"])
         status = self._run(
             self.ideal.params.ctypes.data, a["sensing"].ctypes.data, a["frames"].ctypes.data,
@@ -85,12 +86,12 @@ class CLawSampledLoop:
             a["jnt"].ctypes.data, lo, hi, qd, x.ctypes.data, aux.ctypes.data,
             q_hist.ctypes.data, k, float(dt), small.ctypes.data, info.ctypes.data,
             meas.ctypes.data, self.work.ctypes.data, self.iwork.ctypes.data)
-        logs = self._logs(small, info, meas)
         if status != 0:      # AUX_K counts the steps done: the failed step's rows are not kept
-            k = self.layout.aux["k"]
-            at = int(aux[k] - state.aux[k])
-            raise LoopFailure(self._detail(status), at, {k: v[:at] for k, v in logs.items()})
-        return LawSampledState(x, self.plan.n_joints, self.n_params, aux, q_hist), logs
+            kk = self.layout.aux["k"]
+            at = int(aux[kk] - state.aux[kk])      # (the rows after it were never written)
+            raise LoopFailure(self._detail(status), at, self._logs(small[:at], info[:at], meas[:at]))
+        return (LawSampledState(x, self.plan.n_joints, self.n_params, aux, q_hist),
+                self._logs(small, info, meas))
 
     def _logs(self, small: NDArray[Any], info: NDArray[Any], meas: NDArray[Any]
               ) -> dict[str, NDArray[Any]]:

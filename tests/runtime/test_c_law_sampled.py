@@ -161,6 +161,7 @@ def test_the_comparison_sees_the_transpose_flow(monkeypatch):
     assert _rel(la["u"], lb["u"]) > 1e-3
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")   # rows never written are never read
 @pytest.mark.parametrize("entry", ["Gamma", "mu"])
 def test_a_failure_in_the_c_is_the_python_loops_loop_failure(entry):
     """After 110 steps Γ gets a NaN (its next frame's Cholesky factor of I/(2h) + W̄ΓW̄ᵀ does
