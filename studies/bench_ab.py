@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from vsgen.studies.bench_step import s1_state, write_inputs
 from vsgen.studies.bench_timing import TimingProgram
-from vsgen.studies.bench_util import _log
+from vsgen.studies.bench_util import _env, _log, interleaved
 
 if TYPE_CHECKING:
     from vsgen.studies.bench import Bench
@@ -57,7 +57,8 @@ def _other_library(b: Bench, other: Path) -> tuple[Path, Path]:
     alt = b.tmp / "kernel_ab"
     shutil.copytree(folder, alt)
     (alt / f"{prefix}_kernel.c").write_text(other.read_text())
-    return alt, build([alt / s.name for s in sources], alt, f"{prefix}_ab").path
+    with _env("VSGEN_CACHE", str(b.tmp / "kernel_ab_cache")):   # not into the user's cache
+        return alt, build([alt / s.name for s in sources], alt, f"{prefix}_ab").path
 
 
 def kernel_ab(b: Bench) -> None:
@@ -77,17 +78,12 @@ def kernel_ab(b: Bench) -> None:
     inputs = write_inputs(s1_state(be, SCENARIO), b.tmp / "ab_inputs.bin")
     progs = {"": TimingProgram(folder, prefix, be.library_path, b.tmp, "ab_generated"),
              "_other": TimingProgram(alt, prefix, lib, b.tmp, "ab_other")}
-    scale = 20 if b.quick else 1
-    samples: dict[str, list[float]] = {}
-    for r in range(b.batches):
-        _log(f"kernel_ab {r + 1}/{b.batches}")
-        order = list(progs.items()) if r % 2 == 0 else list(progs.items())[::-1]
-        for mode, (key, n) in MODES.items():
-            for tag, prog in order:
-                name = key.replace("_us", f"{tag}_us")
-                samples.setdefault(name, []).append(prog.run(mode, max(50, n // scale), 1,
-                                                             inputs)[0][0])
-    for name, values in samples.items():
+    calls = {mode: max(50, n // (20 if b.quick else 1)) for mode, (_key, n) in MODES.items()}
+    samplers = {key.replace("_us", f"{tag}_us"):
+                (lambda prog=prog, mode=mode: prog.run(mode, calls[mode], 1, inputs)[0][0])
+                for mode, (key, _n) in MODES.items() for tag, prog in progs.items()}
+    _log(f"kernel_ab: {b.batches} rounds")
+    for name, values in interleaved(samplers, b.batches, alternate=True).items():
         b.record(name, values, f"{'FILE' if 'other' in name else 'generated kernel'}, "
                                f"interleaved with the other")
     for key, _n in MODES.values():

@@ -88,12 +88,15 @@ class PySampler:
             return (time.perf_counter() - t0) / self.n_inner * 1e6
 
 
-def interleaved(samplers: dict[str, Callable[[], float]], rounds: int) -> dict[str, list[float]]:
+def interleaved(samplers: dict[str, Callable[[], float]], rounds: int,
+                alternate: bool = False) -> dict[str, list[float]]:
     """``rounds`` samples of every sampler, taken round-robin (one of each per round), so that
-    a slow phase of a shared machine hits every route alike and ratios stay fair."""
+    a slow phase of a shared machine hits every route alike and ratios stay fair; with
+    ``alternate`` every other round runs in the reverse order (no route always goes first)."""
     out: dict[str, list[float]] = {k: [] for k in samplers}
-    for _ in range(rounds):
-        for key, sampler in samplers.items():
+    for r in range(rounds):
+        items = list(samplers.items())
+        for key, sampler in (items[::-1] if alternate and r % 2 else items):
             out[key].append(sampler())
     return out
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from vsgen.studies import bench
+from vsgen.studies.bench_util import interleaved
 
 pytestmark = pytest.mark.e2e
 
@@ -150,3 +151,13 @@ def test_kernel_against_times_both_kernels_and_refuses_another_layout(tmp_path: 
     foreign.write_text(text.replace(fingerprint, '{ return "another layout"; }'))
     d = bench.run(quick=True, only=["kernel_ab"], kernel_against=foreign)
     assert "ab_c_step_other_us" not in d and any("layout fingerprint" in n for n in d["notes"]), d["notes"]
+
+
+def test_interleaved_alternates_the_order_when_asked() -> None:
+    calls: list[str] = []
+    samplers = {k: (lambda k=k: calls.append(k) or 1.0) for k in ("a", "b", "c")}
+    out = interleaved(samplers, 3, alternate=True)
+    assert calls == list("abc" "cba" "abc") and all(len(v) == 3 for v in out.values())
+    calls.clear()
+    interleaved(samplers, 2)
+    assert calls == list("abcabc")
