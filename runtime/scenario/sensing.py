@@ -101,8 +101,6 @@ def joint_limits(robot: Mapping[str, Any], n_joints: int
     return lo, hi
 
 
-
-
 def parse_sensing(d: Mapping[str, Any], n_joints: int, dt: float, T: float) -> SensingSettings:
     """The sensing model from an input-form scenario dict (its tables already key-checked)."""
     cam = d.get("camera") or {}
