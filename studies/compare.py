@@ -236,8 +236,11 @@ def _build(args: argparse.Namespace) -> Comparison:
                             args.backend, args.u_max, args.nominal, sets, args.baseline)
 
 
-class _Terminated(Exception):
-    """SIGTERM, raised in the main thread so that the finished runs are summarised (incomplete)."""
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the finished runs are summarised (incomplete).
+
+    A BaseException, like KeyboardInterrupt: the runners record an ``Exception`` raised while
+    waiting for a run as that run's failure, and a signal must never be taken for one."""
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:

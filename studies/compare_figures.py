@@ -82,10 +82,13 @@ def _paired_panel(ax: Any, laws: list[str], base: str,
         ax.set_xlim(lim)
         ax.set_ylim(lim)
         ax.plot(lim, lim, "k--", lw=0.8)
+        ax.legend(fontsize=8)
+    else:                # e.g. an interrupted comparison: no draw finished by two laws
+        ax.text(0.5, 0.5, f"no draw with a positive RMS\nfor {base} and another law",
+                ha="center", va="center", transform=ax.transAxes)
     ax.minorticks_off()
     ax.set_xlabel(f"RMS at T of {base} (px)")
     ax.set_ylabel("RMS at T of the other law, same draw (px)")
-    ax.legend(fontsize=8)
 
 
 def _case_figure(case: str, summary: Mapping[str, Any],

@@ -4,7 +4,10 @@ Dask is not installed, a pool of local worker processes (``concurrent.futures``)
 Both yield each run exactly once, as ``(index, record)``, whatever happens to the workers:
 
 * Dask retries a task whose worker died (the scheduler's ``allowed-failures``, 3 by default)
-  and then raises ``KilledWorker``: the run is recorded as ``error`` with that reason.
+  and then raises ``KilledWorker``: the run is recorded as ``error`` with that reason. Dask
+  counts a death against every task the worker held, queued ones too, so the local cluster
+  gives each worker only the run it executes (:data:`LOCAL_DASK_CONFIG`): a run that kills its
+  worker does not use up its neighbours' retries.
 * The process pool breaks as a whole when a worker process dies (``BrokenProcessPool``): the
   runs in flight are put aside, the pool is rebuilt, and each suspect is run again ALONE, so a
   run that kills its worker every time is recorded as ``error`` after :data:`MAX_ATTEMPTS`
@@ -28,10 +31,12 @@ from typing import Any
 from vsgen.studies.sweep_spec import SweepError
 
 __all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "check_scheduler",
-           "MAX_ATTEMPTS", "SWEEP_EXTRA"]
+           "MAX_ATTEMPTS", "SWEEP_EXTRA", "LOCAL_DASK_CONFIG"]
 
 MAX_ATTEMPTS = 3
 SWEEP_EXTRA = "vsgen[sweep]"
+# one task per worker thread (Dask's default 1.1 rounds up to 2 on a one-thread worker)
+LOCAL_DASK_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
 Task = dict[str, Any]
 Record = dict[str, Any]
 Failed = Callable[[int, str], Record]
@@ -69,8 +74,11 @@ class DaskRunner(Runner):
         from distributed import as_completed
         futures = self.client.map(fn, [t for _, t in tasks], pure=False)
         index = {f.key: i for f, (i, _) in zip(futures, tasks, strict=False)}
+        pending = {f.key: f for f in futures}
+        done = as_completed(futures)
+        del futures    # a finished run's result is dropped once taken, never recomputed
         try:
-            for fut in as_completed(futures):
+            for fut in done:
                 i = index[fut.key]
                 try:
                     rec = fut.result()
@@ -80,9 +88,11 @@ class DaskRunner(Runner):
                                      "to continue") from None
                 except Exception as e:  # e.g. KilledWorker: the run's own failure
                     rec = failed(i, f"{type(e).__name__}: {e}")
+                pending.pop(fut.key).release()
+                fut.release()
                 yield i, rec
         finally:
-            self.client.cancel(futures)
+            self.client.cancel(list(pending.values()))
 
 
 def _ignore_sigint() -> None:
@@ -158,6 +168,7 @@ class ProcessRunner(Runner):
 
 
 def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
+    import dask
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -165,8 +176,10 @@ def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
         except (OSError, TimeoutError, ValueError) as e:
             raise SweepError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r} "
                                             f"within {timeout:g} s: {e}") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", host="127.0.0.1", silence_logs=logging.ERROR)
+    with dask.config.set(LOCAL_DASK_CONFIG):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", host="127.0.0.1",
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 

@@ -215,3 +215,20 @@ def test_report_refuses_a_folder_that_is_not_a_comparison(tmp_path, capsys):
         err = capsys.readouterr().err
         assert "--compare" in err and why in err
     assert not (tmp_path / "rep").exists()
+
+
+def test_paired_panel_without_a_pair_says_so_instead_of_an_empty_legend():
+    """An interrupted comparison may have no draw finished by two laws: the panel says so and
+    matplotlib warns of no empty legend (the warning reached the user's terminal)."""
+    import warnings
+
+    import matplotlib.pyplot as plt
+
+    from vsgen.studies import compare_figures
+    fig, ax = plt.subplots()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        compare_figures._paired_panel(ax, ["a", "b"], "a", {"a": [{"rms_T": 0.5}], "b": [None]},
+                                      {"a": "C0", "b": "C1"})
+    assert ax.get_legend() is None and any("no draw" in t.get_text() for t in ax.texts)
+    plt.close(fig)

@@ -70,3 +70,46 @@ def test_sigterm_keeps_finished_runs_and_marks_the_summary_incomplete(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert 1 <= kept < 12 and summary["complete"] is False and summary["runs_found"] == kept
     assert "INCOMPLETE" in (out / MARKDOWN_FILE).read_text()
+
+
+
+def _quick_run(task):
+    return {"index": task["index"]}
+
+
+def test_sigterm_while_fetching_a_dask_result_stops_and_never_records_the_run_as_failed(
+        monkeypatch):
+    """SIGTERM while the main thread fetches a finished run's result: the handler's exception
+    must stop the campaign, not be taken for the run's own failure (which would put a false
+    error row in the journal and go on: the run was seen with exit code 0 in CI)."""
+    pytest.importorskip("distributed")
+    import os
+    import signal
+    import time
+
+    from distributed import Client, Future, LocalCluster
+
+    from vsgen.studies import compare
+    from vsgen.studies.sweep_exec import DaskRunner
+    fetch = Future.result
+
+    def signalled_fetch(self, *a, **k):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)               # the handler runs here, in the middle of the fetch
+        return fetch(self, *a, **k)
+
+    failures: list[int] = []
+    previous = signal.signal(signal.SIGTERM, compare._on_sigterm)
+    try:
+        with LocalCluster(n_workers=1, processes=False, dashboard_address=":0") as cluster, \
+                Client(cluster) as client:
+            runner = DaskRunner(client, "local")
+            monkeypatch.setattr(Future, "result", signalled_fetch)
+            with pytest.raises(compare._Terminated):
+                for _ in runner.results([(0, {"index": 0})], _quick_run,
+                                        lambda i, why: failures.append(i) or {}):
+                    pass
+            monkeypatch.undo()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert failures == []

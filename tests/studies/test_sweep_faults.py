@@ -34,7 +34,7 @@ def check_faulty_campaign(out: Path, faults: Path, reason: str) -> None:
     poison, once = by[faulty_tasks.POISON], by[faulty_tasks.ONCE]
     assert poison["status"] == "error" and reason in poison["error"], poison
     assert once["status"] != "error", once                          # retried, then finished
-    # retried at least once: a retry can land on a worker that another task then kills
+    # retried: 2 attempts, or more if a worker died holding its result before it was fetched
     assert faulty_tasks.attempts(faults, faulty_tasks.ONCE) >= 2
     clean = run_one(build_campaign("S1", RUNS, 1, T=0.3).task(faulty_tasks.ONCE))
     assert once["rms_final"] == pytest.approx(clean["rms_final"], rel=1e-12)
@@ -69,7 +69,9 @@ def test_dask_worker_killed_mid_run_is_retried_or_recorded(tmp_path, monkeypatch
     monkeypatch.setenv("VSGEN_FAULT_DIR", str(faults))
     cloudpickle.register_pickle_by_value(faulty_tasks)   # the workers need not import it
     try:
-        with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+        # the product's local-cluster setting: a death blames only the run being executed
+        config = {**sweep_exec.LOCAL_DASK_CONFIG, "distributed.scheduler.allowed-failures": 1}
+        with dask.config.set(config), \
                 LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                              host="127.0.0.1", dashboard_address=":0",
                              silence_logs=logging.CRITICAL) as cluster:
@@ -81,6 +83,40 @@ def test_dask_worker_killed_mid_run_is_retried_or_recorded(tmp_path, monkeypatch
         cloudpickle.unregister_pickle_by_value(faulty_tasks)
     assert res.complete
     check_faulty_campaign(out, faults, "KilledWorker")
+
+
+@pytest.mark.integration
+def test_the_local_cluster_gives_each_worker_only_the_run_it_executes():
+    """Dask blames a worker's death on every task it holds, queued ones too (seen in CI: a
+    run killed once was failed after a neighbour killed the worker it was queued on)."""
+    pytest.importorskip("distributed")
+    with sweep_exec.open_runner(workers=1) as runner:
+        saturation = runner.client.run_on_scheduler(lambda dask_scheduler:
+                                                    dask_scheduler.WORKER_SATURATION)
+    assert saturation == 1.0
+
+
+def _index(task):
+    return {"index": task["index"]}
+
+
+@pytest.mark.integration
+def test_a_taken_dask_result_is_released_so_a_dying_worker_cannot_make_it_rerun():
+    pytest.importorskip("distributed")
+    from distributed import Client, LocalCluster
+    with LocalCluster(n_workers=1, processes=False, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        runs = sweep_exec.DaskRunner(client, "local").results(
+            [(i, {"index": i}) for i in range(3)], _index, lambda i, why: {})
+        assert sorted(next(runs)[0] for _ in range(3)) == [0, 1, 2]   # the generator still open
+        held = 3
+        for _ in range(100):
+            held = client.run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.tasks))
+            if held == 0:
+                break
+            time.sleep(0.05)
+        runs.close()
+    assert held == 0
 
 
 NO_DASK = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] = None; "
