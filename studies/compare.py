@@ -25,7 +25,6 @@ import json
 import os
 import platform
 import shlex
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,7 @@ from vsgen.studies.compare_spec import (
     task_index,
 )
 from vsgen.studies.compare_stats import summarise
+from vsgen.studies.interrupts import EXIT_CODES, Terminated, interrupts
 from vsgen.studies.sweep import (
     CONNECT_TIMEOUT,
     JOURNAL_FILE,
@@ -236,39 +236,26 @@ def _build(args: argparse.Namespace) -> Comparison:
                             args.backend, args.u_max, args.nominal, sets, args.baseline)
 
 
-class _Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that the finished runs are summarised (incomplete).
-
-    A BaseException, like KeyboardInterrupt: the runners record an ``Exception`` raised while
-    waiting for a run as that run's failure, and a signal must never be taken for one."""
-
-
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise _Terminated
-
-
 def compare_main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     out = Path(args.out)
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        res = run_comparison(_build(args), out, args.scheduler, args.workers,
-                             not args.no_progress and sys.stderr.isatty(), args.timeout,
-                             command="vsgen compare " + shlex.join(argv))
+        with interrupts():
+            res = run_comparison(_build(args), out, args.scheduler, args.workers,
+                                 not args.no_progress and sys.stderr.isatty(), args.timeout,
+                                 command="vsgen compare " + shlex.join(argv))
     except (SweepError, ScenarioError) as e:
         if type(e) is SweepError:        # raised by the shared sweep executor: say compare
             e = CompareError(e.field, e.detail)
         print(f"vsgen compare: {e}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, _Terminated) as e:
+    except (KeyboardInterrupt, Terminated) as e:
         kept = (out / JOURNAL_FILE).exists()
-        how = "terminated (SIGTERM)" if isinstance(e, _Terminated) else "interrupted"
+        how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
         print(f"vsgen compare: {how}; " + (f"finished runs are kept in {out} and summarised as "
               "incomplete: run the same command to continue" if kept else "no run had finished"),
               file=sys.stderr)
-        return 143 if isinstance(e, _Terminated) else 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        return EXIT_CODES[type(e)]
     print(f"{res.folder}: {res.stats['runs_found']}/{res.stats['runs_expected']} runs "
           f"({res.new_runs} new in {res.wall_s:.0f} s)")
     print(md.conclusion(res.stats))

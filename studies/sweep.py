@@ -33,6 +33,7 @@ from typing import Any
 
 from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
 from vsgen.runtime.scenario import ScenarioError
+from vsgen.studies.interrupts import EXIT_CODES, Terminated, interrupts
 from vsgen.studies.sweep_exec import check_scheduler, open_runner
 from vsgen.studies.sweep_figures import statistics, write_figures
 from vsgen.studies.sweep_run import SUCCESS, Journal, have_parquet, run_one, write_tables
@@ -210,15 +211,17 @@ def run_plan(plan: Plan, out: Path, scheduler: str | None, workers: int | None, 
             return plan.finish(records, 0, 0.0, True, extra)
         extra.update(workers=runner.workers, executor=runner.name)
         update = _bar(plan, records, stack, progress)
+        guard = stack.enter_context(interrupts())
         complete = False
         try:
             results = stack.enter_context(contextlib.closing(runner.results(
                 [(i, plan.task(i)) for i in todo], task, plan.error_record)))
             for i, rec in results:
                 if i not in records:                     # never journal a run twice
-                    journal.append(rec)
-                    records[i] = rec
-                    new += 1
+                    with guard.held():                   # journaled and counted, or neither
+                        journal.append(rec)
+                        records[i] = rec
+                        new += 1
                     update()
             complete = True
         finally:
@@ -344,18 +347,21 @@ def sweep_main(argv: list[str]) -> int:
             raise SweepError("--workers", f"must be >= 1, got {args.workers}")
         campaign = build_campaign(**opts)
         out = Path(args.out) if args.out else default_out_dir(f"sweep-{Path(str(opts['scenario'])).stem}")
-        res = run_campaign(campaign, out, scheduler=args.scheduler, workers=args.workers,
-                           progress=not args.no_progress and sys.stderr.isatty(),
-                           timeout=args.timeout)
+        with interrupts():
+            res = run_campaign(campaign, out, scheduler=args.scheduler, workers=args.workers,
+                               progress=not args.no_progress and sys.stderr.isatty(),
+                               timeout=args.timeout)
     except (SweepError, ScenarioError) as e:
         print(f"vsgen sweep: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Terminated) as e:
+        how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
         if out is not None and (out / JOURNAL_FILE).exists():
-            print(f"vsgen sweep: interrupted; finished runs are kept in {out}: run the same "
-                  f"command with --out {out} to continue", file=sys.stderr)
+            print(f"vsgen sweep: {how}; finished runs are kept in {out} and summarised as "
+                  f"incomplete: run the same command with --out {out} to continue",
+                  file=sys.stderr)
         else:
-            print("vsgen sweep: interrupted before any run finished", file=sys.stderr)
-        return 130
+            print(f"vsgen sweep: {how} before any run finished", file=sys.stderr)
+        return EXIT_CODES[type(e)]
     _print_summary(res)
     return 0

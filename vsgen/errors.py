@@ -68,3 +68,6 @@ class OutputError(VsgenError, ValueError):
 EXIT_CODES: dict[type[VsgenError], int] = {
     cls: cls.exit_code for cls in (VsgenError, UsageError, FieldError, BackendError, ProvenanceError,
                                    DerivationError, VerificationError, OutputError)}
+
+# not errors: the exit codes of a command stopped by a signal (128 + the signal's number)
+EXIT_CTRL_C, EXIT_SIGTERM = 130, 143

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from vsgen.errors import EXIT_CTRL_C, EXIT_SIGTERM
 from vsgen.runtime import laws
 from vsgen.runtime import scenario as sc
 from vsgen.runtime.io.cli_args import ArgumentError, Parser, guarded, streams
@@ -226,7 +227,7 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
         except KeyboardInterrupt:
             err.write(f"vsgen simulate: interrupted while writing; partial results in "
                       f"{rf.partial_path}\n")
-            return 143 if term.received else 130
+            return EXIT_SIGTERM if term.received else EXIT_CTRL_C
         except OutputError as e:
             kept = f"; what was written is in {rf.partial_path}" if rf.partial_path.is_dir() \
                 else ""
@@ -246,7 +247,7 @@ def simulate_main(argv: Sequence[str] | None = None, stdout: TextIO | None = Non
     if result.status == "interrupted" or term.received:
         how = "terminated (SIGTERM)" if term.received else "interrupted"
         err.write(f"vsgen simulate: {how}; partial results in {location}\n")
-        return 143 if term.received else 130
+        return EXIT_SIGTERM if term.received else EXIT_CTRL_C
     return 1 if problems else 0
 
 

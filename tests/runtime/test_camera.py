@@ -68,7 +68,8 @@ def test_fixed_camera_matches_homogeneous_pipeline(seed):
     np.testing.assert_allclose(mbar("fixed_camera", R_c, x_c, s, R_r, x_r), m, atol=1e-12)
     p, z = project("fixed_camera", A, R_c, x_c, s, R_r, x_r)
     np.testing.assert_allclose(z, m[2], atol=1e-12)
-    np.testing.assert_allclose(p.reshape(4, 2).T, (A @ m) / m[2], rtol=1e-11)
+    np.testing.assert_allclose(p.reshape(4, 2).T, (A @ m) / m[2], rtol=1e-11,
+                               atol=1e-9)   # pixels near 0: a relative check alone fails
 
 
 def test_project_rejects_bad_input():

@@ -210,11 +210,19 @@ def _wait_for(what: str, cond, proc, seconds: float = 120.0) -> None:
         time.sleep(0.02)
 
 
-def _long_run(tmp_path) -> tuple[subprocess.Popen[str], Path, set[int]]:
+# the command with the figure process's camera_path_3d held for 120 s (the fork inherits it)
+HOLD_ONE_FIGURE = (
+    "import sys, time; from vsgen.runtime.io import plots; real = plots._GEOMETRY['camera_path_3d']; "
+    "plots._GEOMETRY['camera_path_3d'] = lambda *a, **k: (time.sleep(120), real(*a, **k))[1]; "
+    "from vsgen.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
+def _long_run(tmp_path, hold: bool = False) -> tuple[subprocess.Popen[str], Path, set[int]]:
     """A 600 s run of the command with figures; once it integrates: (process, .partial, the
-    figure process)."""
+    figure process). ``hold``: one of the figure process's figures cannot finish."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "vsgen", "simulate", "S1", "--T", "600",
+    start = ["-c", HOLD_ONE_FIGURE] if hold else ["-m", "vsgen"]
+    proc = subprocess.Popen([sys.executable, *start, "simulate", "S1", "--T", "600",
                              "--quiet", "--out", str(out)], cwd=tmp_path,     # C: it integrates
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             # SIGINT's default disposition, as a terminal's foreground job has
@@ -246,7 +254,7 @@ def test_a_signal_during_the_run_draws_the_partial_run_and_leaves_no_process(tmp
 
 @two_cores
 def test_kill_9_while_drawing_leaves_no_figure_process(tmp_path) -> None:
-    proc, part, kids = _long_run(tmp_path)
+    proc, part, kids = _long_run(tmp_path, hold=True)      # so the kill lands while drawing
     proc.send_signal(signal.SIGTERM)                     # the run stops, the drawing starts
     drawers: set[int] = set()
 
@@ -261,7 +269,7 @@ def test_kill_9_while_drawing_leaves_no_figure_process(tmp_path) -> None:
     while [k for k in drawers if _alive(k)] and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not [k for k in drawers if _alive(k)]          # they died with the command
-    assert len(list(part.glob("*.png"))) < len(FIGURES)   # killed, not left to finish
+    assert "camera_path_3d" not in _complete_pngs(part)   # killed, not left to finish
 
 
 @two_cores

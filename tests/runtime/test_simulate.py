@@ -650,7 +650,7 @@ def test_real_sigint_leaves_a_marked_partial_folder(tmp_path):
     # scripts start them) passes SIG_IGN on, and Python then keeps ignoring Ctrl-C: give the
     # child the default disposition, as a terminal's foreground job has.
     proc = subprocess.Popen([sys.executable, "-m", "vsgen.cli", "simulate", "S1",
-                             "--T", "60", "--out", str(out), "--no-figures", "--quiet"],
+                             "--T", "600", "--out", str(out), "--no-figures", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     part = tmp_path / "sig.partial"
@@ -658,12 +658,13 @@ def test_real_sigint_leaves_a_marked_partial_folder(tmp_path):
     while not part.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     time.sleep(2.0)  # the run has started (the folder is made just before it); a few chunks done
+    assert part.exists() and proc.poll() is None, "the run never started, or ended before SIGINT"
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert not out.exists() and (part / PARTIAL_MARKER).is_file()
     summary = json.loads((part / "summary.json").read_text())
-    assert summary["status"] == "interrupted" and 0 < summary["t_end"] < 60
+    assert summary["status"] == "interrupted" and 0 < summary["t_end"] < 600
     with np.load(part / "trajectory.npz") as z:
         assert z["t"].size == summary["samples"] and z["t"][-1] == pytest.approx(summary["t_end"])
 

@@ -132,28 +132,31 @@ def test_torn_last_line_is_ignored_on_resume(cluster, tmp_path):
 def test_killed_campaign_continues_where_it_stopped(cluster, tmp_path):
     out = tmp_path / "k"
     cmd = [sys.executable, "-m", "vsgen.cli", "sweep", "S1", "--T", "1.0", "--seed", "3",
-           "--runs", "8", "--workers", "1", "--no-progress", "--out", str(out)]
+           "--runs", "20", "--workers", "1", "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     journal = out / "results.jsonl"
+    running = False
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
             if journal.exists() and journal.read_bytes().count(b"\n") >= 2:
                 break
             time.sleep(0.05)
     finally:
-        if proc.poll() is None:
+        running = proc.poll() is None
+        if running:
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
+    assert running, "the campaign ended (or never journaled 2 runs) before it could be killed"
     before = journal_lines(out)
-    assert 2 <= len(before) < 8  # killed mid-way
-    rc = sweep_main(["S1", "--T", "1.0", "--seed", "3", "--runs", "8", "--no-progress",
+    assert 2 <= len(before) < 20  # killed mid-way (18 runs left, several seconds of work)
+    rc = sweep_main(["S1", "--T", "1.0", "--seed", "3", "--runs", "20", "--no-progress",
                      "--scheduler", cluster.scheduler_address, "--out", str(out)])
     assert rc == 0
     after = journal_lines(out)
     assert after[:len(before)] == before
-    assert sorted(r["index"] for r in after) == list(range(8))
+    assert sorted(r["index"] for r in after) == list(range(20))
 
 
 @pytest.mark.integration

@@ -54,7 +54,7 @@ def test_sigterm_keeps_finished_runs_and_marks_the_summary_incomplete(tmp_path):
     import sys
     import time
     out = tmp_path / "cmp"
-    cmd = [sys.executable, "-m", "vsgen", "compare", "S1", "--laws", ",".join(LAWS), "--runs", "6",
+    cmd = [sys.executable, "-m", "vsgen", "compare", "S1", "--laws", ",".join(LAWS), "--runs", "20",
            "--T", "1.0", "--workers", "1", "--out", str(out), "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 600
@@ -62,13 +62,14 @@ def test_sigterm_keeps_finished_runs_and_marks_the_summary_incomplete(tmp_path):
         if (out / "results.jsonl").is_file() and _lines(out):
             break
         time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
+    assert proc.poll() is None, "the comparison ended (or never journaled a run) before SIGTERM"
+    proc.send_signal(signal.SIGTERM)            # 39 runs left: seconds of work
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 143, err
     assert "terminated (SIGTERM)" in err
     kept = len(_lines(out))
     summary = json.loads((out / "summary.json").read_text())
-    assert 1 <= kept < 12 and summary["complete"] is False and summary["runs_found"] == kept
+    assert 1 <= kept < 40 and summary["complete"] is False and summary["runs_found"] == kept
     assert "INCOMPLETE" in (out / MARKDOWN_FILE).read_text()
 
 
@@ -89,7 +90,7 @@ def test_sigterm_while_fetching_a_dask_result_stops_and_never_records_the_run_as
 
     from distributed import Client, Future, LocalCluster
 
-    from vsgen.studies import compare
+    from vsgen.studies.interrupts import Terminated, interrupts
     from vsgen.studies.sweep_exec import DaskRunner
     fetch = Future.result
 
@@ -99,17 +100,13 @@ def test_sigterm_while_fetching_a_dask_result_stops_and_never_records_the_run_as
         return fetch(self, *a, **k)
 
     failures: list[int] = []
-    previous = signal.signal(signal.SIGTERM, compare._on_sigterm)
-    try:
-        with LocalCluster(n_workers=1, processes=False, dashboard_address=":0") as cluster, \
-                Client(cluster) as client:
-            runner = DaskRunner(client, "local")
-            monkeypatch.setattr(Future, "result", signalled_fetch)
-            with pytest.raises(compare._Terminated):
-                for _ in runner.results([(0, {"index": 0})], _quick_run,
-                                        lambda i, why: failures.append(i) or {}):
-                    pass
-            monkeypatch.undo()
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with interrupts(), LocalCluster(n_workers=1, processes=False, dashboard_address=":0") \
+            as cluster, Client(cluster) as client:
+        runner = DaskRunner(client, "local")
+        monkeypatch.setattr(Future, "result", signalled_fetch)
+        with pytest.raises(Terminated):
+            for _ in runner.results([(0, {"index": 0})], _quick_run,
+                                    lambda i, why: failures.append(i) or {}):
+                pass
+        monkeypatch.undo()
     assert failures == []

@@ -53,8 +53,11 @@ def test_process_pool_survives_a_killed_worker(tmp_path, monkeypatch):
                        use_dask=False, task=faulty_tasks.faulty)
     assert res.complete
     check_faulty_campaign(out, faults, "worker process died 3 times")
-    # the poison run was tried MAX_ATTEMPTS times; it never blamed its neighbours
-    assert faulty_tasks.attempts(faults, faulty_tasks.POISON) == sweep_exec.MAX_ATTEMPTS
+    # the poison run was tried MAX_ATTEMPTS times; it never blamed its neighbours. A pool that
+    # breaks blames every run in flight, and one may not have started yet: ONCE's single death
+    # can count for POISON without leaving its attempt file
+    tried = faulty_tasks.attempts(faults, faulty_tasks.POISON)
+    assert sweep_exec.MAX_ATTEMPTS - 1 <= tried <= sweep_exec.MAX_ATTEMPTS
     assert json.loads((out / "summary.json").read_text())["executor"] == "processes"
 
 
@@ -126,7 +129,7 @@ NO_DASK = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] =
 @pytest.mark.integration
 def test_killed_campaign_on_processes_resumes_and_completes(tmp_path):
     out = tmp_path / "k"
-    args = ["sweep", "S1", "--T", "1.0", "--seed", "3", "--runs", "6", "--workers", "1",
+    args = ["sweep", "S1", "--T", "1.0", "--seed", "3", "--runs", "16", "--workers", "1",
             "--no-progress", "--out", str(out)]
     hide = tmp_path / "hide"                       # `python -m vsgen` with Dask unimportable
     (hide / "distributed").mkdir(parents=True)
@@ -136,6 +139,7 @@ def test_killed_campaign_on_processes_resumes_and_completes(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "vsgen", *args], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True, env=env)
     lines = out / "results.jsonl"
+    running = False
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
@@ -143,17 +147,19 @@ def test_killed_campaign_on_processes_resumes_and_completes(tmp_path):
                 break
             time.sleep(0.05)
     finally:
-        if proc.poll() is None:
+        running = proc.poll() is None
+        if running:
             os.killpg(proc.pid, signal.SIGKILL)     # the campaign and its workers
         proc.wait()
+    assert running, "the campaign ended (or never journaled 2 runs) before it could be killed"
     before = journal(out)
-    assert 2 <= len(before) < 6
+    assert 2 <= len(before) < 16                    # 14 runs left: seconds of work
     done = subprocess.run([sys.executable, "-c", NO_DASK, *args], capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     after = journal(out)
     assert after[:len(before)] == before
-    assert sorted(r["index"] for r in after) == list(range(6))
+    assert sorted(r["index"] for r in after) == list(range(16))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is True and summary["executor"] == "processes"
 

@@ -1,0 +1,63 @@
+"""Ctrl-C and SIGTERM in the journaled campaigns: raised at once, except inside ``held``, where
+they wait for the block's end, so a finished run is journaled and counted together."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import pytest
+
+from vsgen.studies import sweep_run
+from vsgen.studies.interrupts import EXIT_CODES, Terminated, interrupts
+from vsgen.studies.sweep import sweep_main
+
+
+def _signal_self(signum: int) -> None:
+    os.kill(os.getpid(), signum)
+    time.sleep(2)          # the handler runs in here, at the latest
+
+
+def test_outside_held_the_signals_raise_at_once_and_the_handlers_are_restored():
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    for signum, exc in ((signal.SIGTERM, Terminated), (signal.SIGINT, KeyboardInterrupt)):
+        t0 = time.monotonic()
+        with pytest.raises(exc), interrupts():
+            _signal_self(signum)
+        assert time.monotonic() - t0 < 1.5
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    assert EXIT_CODES[Terminated] == 143 and EXIT_CODES[KeyboardInterrupt] == 130
+
+
+def test_inside_held_a_signal_waits_for_the_end_of_the_block():
+    done: list[str] = []
+    with interrupts() as guard, pytest.raises(Terminated):
+        with guard.held():
+            _signal_self(signal.SIGTERM)
+            done.append("journaled")
+            _signal_self(signal.SIGINT)          # a second one does not replace the first
+            done.append("counted")
+    assert done == ["journaled", "counted"]
+
+
+@pytest.mark.integration
+def test_sigterm_while_a_run_is_journaled_leaves_a_summary_that_counts_it(tmp_path,
+                                                                         monkeypatch, capsys):
+    """The signal lands just after the journal line is written (seen as a summary one run
+    short of its journal)."""
+    append = sweep_run.Journal.append
+
+    def signalled_append(self: sweep_run.Journal, rec: dict) -> None:
+        append(self, rec)
+        _signal_self(signal.SIGTERM)
+
+    monkeypatch.setattr(sweep_run.Journal, "append", signalled_append)
+    monkeypatch.setitem(__import__("sys").modules, "distributed", None)   # local processes
+    out = tmp_path / "s"
+    rc = sweep_main(["S1", "--runs", "3", "--T", "0.3", "--workers", "1", "--no-progress",
+                     "--out", str(out)])
+    assert rc == 143 and "terminated (SIGTERM)" in capsys.readouterr().err
+    lines = (out / "results.jsonl").read_text().splitlines()
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(lines) == 1 and summary["runs"] == 1 and summary["complete"] is False
