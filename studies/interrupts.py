@@ -16,16 +16,9 @@ import threading
 from collections.abc import Iterator
 from types import FrameType
 
-from vsgen.errors import EXIT_CTRL_C, EXIT_SIGTERM
+from vsgen.errors import EXIT_CTRL_C, EXIT_SIGTERM, Terminated
 
 __all__ = ["Terminated", "Interrupts", "interrupts", "EXIT_CODES"]
-
-
-class Terminated(BaseException):
-    """SIGTERM, raised in the main thread.
-
-    A BaseException, like KeyboardInterrupt: the runners record an ``Exception`` raised while
-    waiting for a run as that run's failure, and a signal must never be taken for one."""
 
 
 EXIT_CODES = {KeyboardInterrupt: EXIT_CTRL_C, Terminated: EXIT_SIGTERM}

@@ -1,12 +1,13 @@
 """The ``vsgen`` command. Subcommands dispatch lazily, so that the simulator never imports
 the symbolic engine: only ``derive`` and ``verify`` load ``vsgen.derive``. Exit codes: 0 done,
-1 a failure (backend, derivation, verification), 2 bad input or usage, 130 interrupted."""
+1 a failure (backend, derivation, verification), 2 bad input or usage, 130 interrupted (Ctrl-C),
+143 terminated (SIGTERM)."""
 from __future__ import annotations
 
 import os
 import sys
 
-from vsgen.errors import VsgenError
+from vsgen.errors import EXIT_CTRL_C, EXIT_SIGTERM, Terminated, VsgenError
 
 COMMANDS = {
     "derive": ("vsgen.derive.cli", "derive_main", "derive and write generated/ (--check: compare)"),
@@ -56,7 +57,10 @@ def main(argv: list[str] | None = None) -> int:
         return e.exit_code
     except KeyboardInterrupt:
         print("vsgen: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_CTRL_C
+    except Terminated:       # a command that did not report it itself (e.g. report's sweep)
+        print("vsgen: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_SIGTERM
 
 
 if __name__ == "__main__":

@@ -71,3 +71,10 @@ EXIT_CODES: dict[type[VsgenError], int] = {
 
 # not errors: the exit codes of a command stopped by a signal (128 + the signal's number)
 EXIT_CTRL_C, EXIT_SIGTERM = 130, 143
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread by the campaigns' handler (vsgen.studies.interrupts).
+
+    A BaseException, like KeyboardInterrupt: code that records an ``Exception`` raised while
+    waiting for a run as that run's failure must never take a signal for one."""

@@ -61,3 +61,19 @@ def test_sigterm_while_a_run_is_journaled_leaves_a_summary_that_counts_it(tmp_pa
     lines = (out / "results.jsonl").read_text().splitlines()
     summary = json.loads((out / "summary.json").read_text())
     assert len(lines) == 1 and summary["runs"] == 1 and summary["complete"] is False
+
+
+def test_the_command_line_turns_an_unreported_signal_into_its_exit_code(monkeypatch, capsys):
+    """A command that lets Terminated or KeyboardInterrupt through (as ``report`` does from its
+    Monte Carlo section) exits 143 / 130 with one line, not a traceback."""
+    import types
+
+    from vsgen import cli
+    for exc, code, word in ((Terminated, 143, "terminated"), (KeyboardInterrupt, 130, "interrupted")):
+        def stopped(argv: list[str], exc: type[BaseException] = exc) -> int:
+            raise exc
+        module = types.ModuleType("vsgen_fake_command")
+        module.main = stopped           # type: ignore[attr-defined]
+        monkeypatch.setitem(__import__("sys").modules, "vsgen_fake_command", module)
+        monkeypatch.setitem(cli.COMMANDS, "fake", ("vsgen_fake_command", "main", ""))
+        assert cli.main(["fake"]) == code and word in capsys.readouterr().err
