@@ -36,9 +36,10 @@ class Interrupts:
         self._pending: int | None = None
 
     def handler(self, signum: int, frame: FrameType | None) -> None:
-        if self._depth:
-            self._pending = self._pending or signum
+        if self._depth and self._pending is None:
+            self._pending = signum
             return
+        self._pending = None     # a second signal is not deferred: a stuck block can be left
         _raise(signum)
 
     @contextlib.contextmanager
@@ -62,9 +63,14 @@ def interrupts() -> Iterator[Interrupts]:
     if threading.current_thread() is not threading.main_thread():
         yield guard
         return
-    previous = {s: signal.signal(s, guard.handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    signums = (signal.SIGINT, signal.SIGTERM)
+    # None: a handler set outside Python, which cannot be put back; the default is the nearest
+    previous = {s: signal.getsignal(s) or signal.SIG_DFL for s in signums}
     try:
+        for s in signums:
+            signal.signal(s, guard.handler)
         yield guard
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+        with guard.held():       # a signal while the handlers are put back: raised after
+            for s, h in previous.items():
+                signal.signal(s, h)

@@ -212,7 +212,7 @@ def run_plan(plan: Plan, out: Path, scheduler: str | None, workers: int | None, 
         extra.update(workers=runner.workers, executor=runner.name)
         update = _bar(plan, records, stack, progress)
         guard = stack.enter_context(interrupts())
-        complete = False
+        finished = False
         try:
             results = stack.enter_context(contextlib.closing(runner.results(
                 [(i, plan.task(i)) for i in todo], task, plan.error_record)))
@@ -223,12 +223,13 @@ def run_plan(plan: Plan, out: Path, scheduler: str | None, workers: int | None, 
                         records[i] = rec
                         new += 1
                     update()
-            complete = True
+            done = plan.finish(records, new, time.perf_counter() - t0, True, extra)
+            finished = True
+            return done
         finally:
-            if not complete:
-                with contextlib.suppress(Exception):
+            if not finished:     # interrupted (even while finishing) or failed: marked incomplete
+                with guard.held(), contextlib.suppress(Exception):
                     plan.finish(records, new, time.perf_counter() - t0, False, extra)
-        return plan.finish(records, new, time.perf_counter() - t0, True, extra)
 
 
 # ---------------------------------------------------------------- the sweep

@@ -5,9 +5,10 @@ Both yield each run exactly once, as ``(index, record)``, whatever happens to th
 
 * Dask retries a task whose worker died (the scheduler's ``allowed-failures``, 3 by default)
   and then raises ``KilledWorker``: the run is recorded as ``error`` with that reason. Dask
-  counts a death against every task the worker held, queued ones too, so the local cluster
-  gives each worker only the run it executes (:data:`LOCAL_DASK_CONFIG`): a run that kills its
-  worker does not use up its neighbours' retries.
+  counts a death against every task the worker held, queued ones too, so on the local cluster
+  no more runs are submitted than there are worker threads: normally a run that kills its
+  worker does not use up its neighbours' retries (while a killed worker restarts, the other
+  may be given two).
 * The process pool breaks as a whole when a worker process dies (``BrokenProcessPool``): the
   runs in flight are put aside, the pool is rebuilt, and each suspect is run again ALONE, so a
   run that kills its worker every time is recorded as ``error`` after :data:`MAX_ATTEMPTS`
@@ -31,12 +32,10 @@ from typing import Any
 from vsgen.studies.sweep_spec import SweepError
 
 __all__ = ["Runner", "DaskRunner", "ProcessRunner", "open_runner", "have_dask", "check_scheduler",
-           "MAX_ATTEMPTS", "SWEEP_EXTRA", "LOCAL_DASK_CONFIG"]
+           "MAX_ATTEMPTS", "SWEEP_EXTRA"]
 
 MAX_ATTEMPTS = 3
 SWEEP_EXTRA = "vsgen[sweep]"
-# one task per worker thread (Dask's default 1.1 rounds up to 2 on a one-thread worker)
-LOCAL_DASK_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
 Task = dict[str, Any]
 Record = dict[str, Any]
 Failed = Callable[[int, str], Record]
@@ -63,23 +62,35 @@ class Runner:
 
 
 class DaskRunner(Runner):
-    """Tasks on a Dask client (a fresh process LocalCluster or an existing scheduler)."""
+    """Tasks on a Dask client (a fresh process LocalCluster or an existing scheduler).
 
-    def __init__(self, client: Any, name: str) -> None:
-        self.client, self.name = client, name
+    ``window``: at most that many runs submitted at once (the local cluster: its worker
+    threads, so that a worker holds only the run it executes); None submits every run and
+    leaves the placement to the scheduler (``--scheduler``, which may scale with the queue)."""
+
+    def __init__(self, client: Any, name: str, window: int | None = None) -> None:
+        self.client, self.name, self.window = client, name, window
         self.workers = len(client.scheduler_info().get("workers", {}))
 
     def results(self, tasks: Sequence[tuple[int, Task]], fn: Callable[[Task], Record],
                 failed: Failed) -> Iterator[tuple[int, Record]]:
         from distributed import as_completed
-        futures = self.client.map(fn, [t for _, t in tasks], pure=False)
-        index = {f.key: i for f, (i, _) in zip(futures, tasks, strict=False)}
-        pending = {f.key: f for f in futures}
-        done = as_completed(futures)
-        del futures    # a finished run's result is dropped once taken, never recomputed
+        queue = collections.deque(tasks)
+        index: dict[str, int] = {}
+        pending: dict[str, Any] = {}
+        done = as_completed()
+
+        def submit() -> None:
+            i, task = queue.popleft()
+            fut = self.client.submit(fn, task, pure=False)
+            index[fut.key], pending[fut.key] = i, fut
+            done.add(fut)
+
+        for _ in range(min(len(queue), self.window or len(queue))):
+            submit()
         try:
             for fut in done:
-                i = index[fut.key]
+                i = index.pop(fut.key)
                 try:
                     rec = fut.result()
                 except (CancelledError, OSError) as e:  # the cluster, not the run, failed
@@ -88,11 +99,22 @@ class DaskRunner(Runner):
                                      "to continue") from None
                 except Exception as e:  # e.g. KilledWorker: the run's own failure
                     rec = failed(i, f"{type(e).__name__}: {e}")
-                pending.pop(fut.key).release()
-                fut.release()
+                pending.pop(fut.key).release()   # dropped once taken: never recomputed
+                if queue:
+                    submit()
                 yield i, rec
         finally:
             self.client.cancel(list(pending.values()))
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    terminate = getattr(pool, "terminate_workers", None)          # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
 
 
 def _ignore_sigint() -> None:
@@ -115,8 +137,12 @@ class ProcessRunner(Runner):
                                          initializer=_ignore_sigint)
         return self._pool
 
-    def close(self) -> None:
+    def close(self, kill: bool = False) -> None:
+        """Shut the pool down; ``kill`` (an interruption): without waiting for the runs in
+        flight, whose workers ignore Ctrl-C and never see a SIGTERM sent to the campaign."""
         if self._pool is not None:
+            if kill:
+                _terminate_workers(self._pool)
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
@@ -168,7 +194,6 @@ class ProcessRunner(Runner):
 
 
 def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
-    import dask
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -176,10 +201,8 @@ def _dask_client(scheduler: str | None, workers: int, timeout: float) -> Any:
         except (OSError, TimeoutError, ValueError) as e:
             raise SweepError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r} "
                                             f"within {timeout:g} s: {e}") from None
-    with dask.config.set(LOCAL_DASK_CONFIG):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", host="127.0.0.1",
-                               silence_logs=logging.ERROR)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=":0", host="127.0.0.1", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
@@ -207,12 +230,16 @@ def open_runner(scheduler: str | None = None, workers: int | None = None,
         runner = ProcessRunner(n)
         try:
             yield runner
+        except BaseException:
+            runner.close(kill=True)
+            raise
         finally:
             runner.close()
         return
     client, cluster = _dask_client(scheduler, n, timeout)
     try:
-        yield DaskRunner(client, scheduler or "local")
+        # the local cluster has one thread a worker: one run in flight per worker
+        yield DaskRunner(client, scheduler or "local", None if scheduler else n)
     finally:
         client.close()
         if cluster is not None:

@@ -29,5 +29,12 @@ def faulty(row: dict[str, Any]) -> dict[str, Any]:
     return rec
 
 
+def hangs(row: dict[str, Any]) -> dict[str, Any]:
+    """A run that does not end for two minutes (an interrupted campaign must not wait for it)."""
+    import time
+    time.sleep(120)
+    return {"index": row["index"]}
+
+
 def attempts(folder: Path, i: int) -> int:
     return len(list(folder.glob(f"attempt-{i}-*")))

@@ -36,9 +36,21 @@ def test_inside_held_a_signal_waits_for_the_end_of_the_block():
         with guard.held():
             _signal_self(signal.SIGTERM)
             done.append("journaled")
-            _signal_self(signal.SIGINT)          # a second one does not replace the first
             done.append("counted")
     assert done == ["journaled", "counted"]
+
+
+def test_a_second_signal_inside_held_is_raised_at_once():
+    """So that a block that hangs (a long finish) can still be left, and a SIGTERM after a
+    Ctrl-C gives SIGTERM's exit code."""
+    done: list[str] = []
+    with interrupts() as guard, pytest.raises(Terminated):
+        with guard.held():
+            _signal_self(signal.SIGINT)
+            done.append("first deferred")
+            _signal_self(signal.SIGTERM)
+            done.append("never")
+    assert done == ["first deferred"]
 
 
 @pytest.mark.integration
@@ -77,3 +89,27 @@ def test_the_command_line_turns_an_unreported_signal_into_its_exit_code(monkeypa
         monkeypatch.setitem(__import__("sys").modules, "vsgen_fake_command", module)
         monkeypatch.setitem(cli.COMMANDS, "fake", ("vsgen_fake_command", "main", ""))
         assert cli.main(["fake"]) == code and word in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_sigterm_while_the_finished_campaign_is_summarised_marks_it_incomplete(
+        tmp_path, monkeypatch, capsys):
+    """The last figures were being drawn: the summary must not say complete while the command
+    says terminated (seen in review: complete true, the figures missing, exit 143)."""
+    from vsgen.studies import sweep
+    draw, calls = sweep.write_figures, []
+
+    def signalled_draw(*a, **k):
+        calls.append(1)
+        if len(calls) == 1:
+            _signal_self(signal.SIGTERM)
+        return draw(*a, **k)
+
+    monkeypatch.setattr(sweep, "write_figures", signalled_draw)
+    monkeypatch.setitem(__import__("sys").modules, "distributed", None)
+    out = tmp_path / "s"
+    rc = sweep_main(["S1", "--runs", "2", "--T", "0.3", "--workers", "1", "--no-progress",
+                     "--out", str(out)])
+    assert rc == 143 and "summarised as incomplete" in capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and summary["runs"] == 2 and len(calls) == 2

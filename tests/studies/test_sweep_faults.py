@@ -4,7 +4,6 @@ process-pool fallback works without Dask and ``--scheduler`` then says what to i
 from __future__ import annotations
 
 import json
-import logging
 import os
 import signal
 import subprocess
@@ -27,20 +26,32 @@ def journal(folder: Path) -> list[dict]:
     return [json.loads(line) for line in (folder / "results.jsonl").read_text().splitlines()]
 
 
-def check_faulty_campaign(out: Path, faults: Path, reason: str) -> None:
+def check_faulty_campaign(out: Path, faults: Path, reason: str, neighbours_safe: bool) -> None:
+    """Every run once; the poison run an error with ``reason``; the run killed once retried.
+
+    ``neighbours_safe``: no other run may be blamed (the process pool's promise). Dask counts a
+    death against every run its worker held: normally only the one executed (the local
+    cluster submits one run a worker thread), but while a killed worker restarts the other may
+    hold two, so a neighbour can end as an error, recorded with the same reason."""
     recs = journal(out)
     assert sorted(r["index"] for r in recs) == list(range(RUNS))   # none lost, none twice
     by = {r["index"]: r for r in recs}
-    poison, once = by[faulty_tasks.POISON], by[faulty_tasks.ONCE]
+    poison = by[faulty_tasks.POISON]
     assert poison["status"] == "error" and reason in poison["error"], poison
-    assert once["status"] != "error", once                          # retried, then finished
-    # retried: 2 attempts, or more if a worker died holding its result before it was fetched
-    assert faulty_tasks.attempts(faults, faulty_tasks.ONCE) >= 2
-    clean = run_one(build_campaign("S1", RUNS, 1, T=0.3).task(faulty_tasks.ONCE))
-    assert once["rms_final"] == pytest.approx(clean["rms_final"], rel=1e-12)
-    assert all(r["status"] != "error" for i, r in by.items() if i != faulty_tasks.POISON)
+    if by[faulty_tasks.ONCE]["status"] != "error":   # killed once, then retried: 2 attempts,
+        assert faulty_tasks.attempts(faults, faulty_tasks.ONCE) >= 2   # more if recomputed
+    campaign = build_campaign("S1", RUNS, 1, T=0.3)
+    errors = [i for i, r in by.items() if r["status"] == "error"]
+    for i, r in by.items():
+        if r["status"] == "error":
+            assert reason in r["error"], r                                   # recorded, why
+        else:                                                                # the true result
+            assert r["rms_final"] == pytest.approx(run_one(campaign.task(i))["rms_final"],
+                                                   rel=1e-12)
+    if neighbours_safe:
+        assert errors == [faulty_tasks.POISON]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["complete"] is True and summary["status_counts"]["error"] == 1
+    assert summary["complete"] is True and summary["status_counts"]["error"] == len(errors)
 
 
 @pytest.mark.integration
@@ -52,7 +63,7 @@ def test_process_pool_survives_a_killed_worker(tmp_path, monkeypatch):
     res = run_campaign(build_campaign("S1", RUNS, 1, T=0.3), out, workers=2, progress=False,
                        use_dask=False, task=faulty_tasks.faulty)
     assert res.complete
-    check_faulty_campaign(out, faults, "worker process died 3 times")
+    check_faulty_campaign(out, faults, "worker process died 3 times", neighbours_safe=True)
     # the poison run was tried MAX_ATTEMPTS times; it never blamed its neighbours. A pool that
     # breaks blames every run in flight, and one may not have started yet: ONCE's single death
     # can count for POISON without leaving its attempt file
@@ -66,37 +77,62 @@ def test_dask_worker_killed_mid_run_is_retried_or_recorded(tmp_path, monkeypatch
     pytest.importorskip("distributed")
     import cloudpickle
     import dask
-    from distributed import LocalCluster
     faults = tmp_path / "faults"
     faults.mkdir()
     monkeypatch.setenv("VSGEN_FAULT_DIR", str(faults))
     cloudpickle.register_pickle_by_value(faulty_tasks)   # the workers need not import it
     try:
-        # the product's local-cluster setting: a death blames only the run being executed
-        config = {**sweep_exec.LOCAL_DASK_CONFIG, "distributed.scheduler.allowed-failures": 1}
-        with dask.config.set(config), \
-                LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                             host="127.0.0.1", dashboard_address=":0",
-                             silence_logs=logging.CRITICAL) as cluster:
+        # the campaign's own local cluster, one retry: a death blames only the run executed
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
             out = tmp_path / "c"
-            res = run_campaign(build_campaign("S1", RUNS, 1, T=0.3), out,
-                               scheduler=cluster.scheduler_address, progress=False,
-                               task=faulty_tasks.faulty)
+            res = run_campaign(build_campaign("S1", RUNS, 1, T=0.3), out, workers=2,
+                               progress=False, task=faulty_tasks.faulty)
     finally:
         cloudpickle.unregister_pickle_by_value(faulty_tasks)
     assert res.complete
-    check_faulty_campaign(out, faults, "KilledWorker")
+    assert json.loads((out / "summary.json").read_text())["executor"] == "local"
+    check_faulty_campaign(out, faults, "KilledWorker", neighbours_safe=False)
 
 
 @pytest.mark.integration
-def test_the_local_cluster_gives_each_worker_only_the_run_it_executes():
+def test_the_local_cluster_holds_no_more_runs_than_worker_threads(monkeypatch):
     """Dask blames a worker's death on every task it holds, queued ones too (seen in CI: a
     run killed once was failed after a neighbour killed the worker it was queued on)."""
     pytest.importorskip("distributed")
+    from distributed import Client, LocalCluster
     with sweep_exec.open_runner(workers=1) as runner:
-        saturation = runner.client.run_on_scheduler(lambda dask_scheduler:
-                                                    dask_scheduler.WORKER_SATURATION)
-    assert saturation == 1.0
+        assert isinstance(runner, sweep_exec.DaskRunner) and runner.window == 1
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
+        submit, made, most = client.submit, [], [0]
+
+        def counted(*a, **k):       # runs not finished yet, with the one being submitted
+            most[0] = max(most[0], 1 + sum(not f.done() for f in made))
+            made.append(submit(*a, **k))
+            return made[-1]
+
+        monkeypatch.setattr(client, "submit", counted)
+        got = [i for i, _ in sweep_exec.DaskRunner(client, "local", window=2).results(
+            [(i, {"index": i}) for i in range(7)], _index, lambda i, why: {})]
+    assert sorted(got) == list(range(7)) and len(made) == 7 and most[0] == 2
+
+
+@pytest.mark.integration
+def test_an_interrupted_campaign_does_not_wait_for_the_runs_in_flight():
+    """Worker processes ignore Ctrl-C and never see a SIGTERM sent to the campaign alone:
+    they are terminated, not waited for (a run may last far longer than a grace period)."""
+    import multiprocessing
+    import threading
+
+    from vsgen.studies.interrupts import Terminated, interrupts
+    timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGTERM))
+    t0 = time.monotonic()
+    with pytest.raises(Terminated), interrupts(), \
+            sweep_exec.open_runner(workers=1, use_dask=False) as runner:
+        timer.start()
+        list(runner.results([(0, {"index": 0})], faulty_tasks.hangs, lambda i, why: {}))
+    timer.cancel()
+    assert time.monotonic() - t0 < 60 and not multiprocessing.active_children()
 
 
 def _index(task):
