@@ -45,7 +45,7 @@ from vsgen.studies.compare_spec import (
     task_index,
 )
 from vsgen.studies.compare_stats import summarise
-from vsgen.studies.interrupts import EXIT_CODES, Terminated, interrupts
+from vsgen.studies.interrupts import Terminated, interrupts, stopped_by
 from vsgen.studies.sweep import (
     CONNECT_TIMEOUT,
     JOURNAL_FILE,
@@ -251,11 +251,11 @@ def compare_main(argv: list[str]) -> int:
         return 2
     except (KeyboardInterrupt, Terminated) as e:
         kept = (out / JOURNAL_FILE).exists()
-        how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
+        how, code = stopped_by(e)
         print(f"vsgen compare: {how}; " + (f"finished runs are kept in {out} and summarised as "
               "incomplete: run the same command to continue" if kept else "no run had finished"),
               file=sys.stderr)
-        return EXIT_CODES[type(e)]
+        return code
     print(f"{res.folder}: {res.stats['runs_found']}/{res.stats['runs_expected']} runs "
           f"({res.new_runs} new in {res.wall_s:.0f} s)")
     print(md.conclusion(res.stats))

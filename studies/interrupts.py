@@ -18,10 +18,16 @@ from types import FrameType
 
 from vsgen.errors import EXIT_CTRL_C, EXIT_SIGTERM, Terminated
 
-__all__ = ["Terminated", "Interrupts", "interrupts", "EXIT_CODES"]
+__all__ = ["Terminated", "Interrupts", "interrupts", "EXIT_CODES", "stopped_by"]
 
 
 EXIT_CODES = {KeyboardInterrupt: EXIT_CTRL_C, Terminated: EXIT_SIGTERM}
+
+
+def stopped_by(exc: BaseException) -> tuple[str, int]:
+    """What a command says of a Ctrl-C or SIGTERM, and its exit code."""
+    return ("terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted",
+            EXIT_CODES[type(exc)])
 
 
 def _raise(signum: int) -> None:

@@ -33,7 +33,7 @@ from typing import Any
 
 from vsgen.runtime.io.output import atomic_target, default_out_dir, to_jsonable
 from vsgen.runtime.scenario import ScenarioError
-from vsgen.studies.interrupts import EXIT_CODES, Terminated, interrupts
+from vsgen.studies.interrupts import Terminated, interrupts, stopped_by
 from vsgen.studies.sweep_exec import check_scheduler, open_runner
 from vsgen.studies.sweep_figures import statistics, write_figures
 from vsgen.studies.sweep_run import SUCCESS, Journal, have_parquet, run_one, write_tables
@@ -356,13 +356,13 @@ def sweep_main(argv: list[str]) -> int:
         print(f"vsgen sweep: {e}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, Terminated) as e:
-        how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
+        how, code = stopped_by(e)
         if out is not None and (out / JOURNAL_FILE).exists():
             print(f"vsgen sweep: {how}; finished runs are kept in {out} and summarised as "
                   f"incomplete: run the same command with --out {out} to continue",
                   file=sys.stderr)
         else:
             print(f"vsgen sweep: {how} before any run finished", file=sys.stderr)
-        return EXIT_CODES[type(e)]
+        return code
     _print_summary(res)
     return 0
